@@ -1,5 +1,20 @@
 """The paper's benchmark domains as Gymnasium environments. They know nothing of FALCON."""
 
+import gymnasium
+
+MINEFIELD_ID = "flfalcon/Minefield-v0"
+
 
 def register_environments() -> None:
-    """Register ``flfalcon/...`` ids with Gymnasium; safe to call more than once."""
+    """Register ``flfalcon/...`` ids with Gymnasium; safe to call more than once.
+
+    ``flfalcon/Minefield-v0`` is :class:`flfalcon.envs.minefield.MinefieldEnv`. It is registered
+    without ``max_episode_steps``: the environment truncates itself after ``max_steps``, so
+    ``gymnasium.make`` adds no ``TimeLimit`` wrapper and ``make(..., max_steps=n)`` just works.
+    """
+    if MINEFIELD_ID not in gymnasium.registry:
+        gymnasium.register(
+            id=MINEFIELD_ID,
+            entry_point="flfalcon.envs.minefield:MinefieldEnv",
+            max_episode_steps=None,
+        )

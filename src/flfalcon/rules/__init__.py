@@ -1,0 +1,45 @@
+"""Value rules: one pure function per equation of Teng & Tan 2015 that shapes a Q-value.
+
+- :mod:`~flfalcon.rules.bounded_q`        -- Bounded Q-learning, eqs. (2) and (3)
+- :mod:`~flfalcon.rules.polarization`     -- Q-value Polarization (QPolar), eq. (4)
+- :mod:`~flfalcon.rules.certainty`        -- Certainty-Q, eq. (5)
+- :mod:`~flfalcon.rules.reward_vigilance` -- reward vigilance adaptation, eq. (6), BiReward
+- :mod:`~flfalcon.rules.polarity`         -- default polarity rule for environments without one
+
+The agents compose these; they depend on nothing but numpy.
+"""
+
+from flfalcon.rules.bounded_q import bootstrap_value, bounded_q_update, temporal_difference_error
+from flfalcon.rules.certainty import certainty, certainty_q
+from flfalcon.rules.polarity import default_polarity
+from flfalcon.rules.polarization import (
+    QPOLAR_UPDATE_MODES,
+    QPolarState,
+    polarized_q,
+    qpolar_step,
+    update_bad_value,
+    update_good_value,
+)
+from flfalcon.rules.reward_vigilance import (
+    bidirectional_vigilance,
+    downward_vigilance,
+    upward_vigilance,
+)
+
+__all__ = [
+    "QPOLAR_UPDATE_MODES",
+    "QPolarState",
+    "bidirectional_vigilance",
+    "bootstrap_value",
+    "bounded_q_update",
+    "certainty",
+    "certainty_q",
+    "default_polarity",
+    "downward_vigilance",
+    "polarized_q",
+    "qpolar_step",
+    "temporal_difference_error",
+    "update_bad_value",
+    "update_good_value",
+    "upward_vigilance",
+]

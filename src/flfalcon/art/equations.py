@@ -1,0 +1,124 @@
+"""The equations of Fusion ART (Algorithm 1 of Teng & Tan 2015), one small pure function each.
+
+Every function works on one node or on all nodes at once: templates are ``(..., d)`` arrays and
+per-field quantities are ``(..., K)`` arrays, so the engine scores every node in one vectorized
+pass with exactly the arithmetic the tests check by hand.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: ψ of Algorithm 1, step 10: how far above the failed node's match the state vigilance is raised.
+MATCH_TRACKING_STEP = 0.001
+
+
+def fuzzy_and(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Fuzzy AND, (p ∧ q)_i = min(p_i, q_i) (Algorithm 1, step 2)."""
+    return np.minimum(p, q)
+
+
+def fuzzy_or(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Fuzzy OR, (p ∨ q)_i = max(p_i, q_i) (used by eq. (7))."""
+    return np.maximum(p, q)
+
+
+def norm(p: np.ndarray) -> np.ndarray:
+    """City-block norm |p| = Σ_i p_i over the last axis (Algorithm 1, step 2).
+
+    The components are added strictly left to right. numpy's own ``sum`` switches between
+    pairwise and sequential order with the array layout, and the search compares a match
+    against vigilance 1.0 exactly, so every norm in the package is summed in this one order.
+    """
+    p = np.asarray(p, dtype=float)
+    if p.shape[-1] == 0:
+        return np.zeros(p.shape[:-1])
+    total = p[..., 0].copy()
+    for i in range(1, p.shape[-1]):
+        total += p[..., i]
+    return total
+
+
+def choice_function(
+    overlap: np.ndarray,
+    template_norm: np.ndarray,
+    choice_parameters: np.ndarray,
+    contributions: np.ndarray,
+) -> np.ndarray:
+    """Code activation, Algorithm 1 step 2: T_j = Σ_k γ^k |x^k ∧ w_j^k| / (α^k + |w_j^k|).
+
+    Parameters
+    ----------
+    overlap : (..., K) array of |x^k ∧ w_j^k|, one column per field taking part in the choice.
+    template_norm : (..., K) array of |w_j^k|.
+    choice_parameters : (K,) α^k.
+    contributions : (K,) γ^k.
+    """
+    return np.sum(contributions * overlap / (choice_parameters + template_norm), axis=-1)
+
+
+def match_function(overlap: np.ndarray, input_norm: np.ndarray) -> np.ndarray:
+    """Template matching, Algorithm 1 step 6: m_j^k = |x^k ∧ w_j^k| / |x^k|.
+
+    A field whose input is all zeros (|x^k| = 0) matches every template perfectly, m = 1
+    (SPEC §1): it carries no information to mismatch on.
+    """
+    overlap = np.asarray(overlap, dtype=float)
+    input_norm = np.broadcast_to(np.asarray(input_norm, dtype=float), overlap.shape)
+    safe = np.where(input_norm > 0.0, input_norm, 1.0)
+    return np.where(input_norm > 0.0, overlap / safe, 1.0)
+
+
+def tracked_state_vigilance(
+    state_vigilance: float, state_match: float, step: float = MATCH_TRACKING_STEP
+) -> float:
+    """Match tracking, Algorithm 1 step 10: ρ^1 ← max(ρ^1, min(m_J^1 + ψ, 1)).
+
+    The paper writes only ρ^1 = min(m + ψ, 1); the outer max keeps the state vigilance from ever
+    going down within one search, as the 2008 reference simulator does (SPEC §1).
+    """
+    return np.maximum(state_vigilance, np.minimum(state_match + step, 1.0))
+
+
+def standard_template_learning(
+    inputs: np.ndarray, template: np.ndarray, learning_rate: np.ndarray | float
+) -> np.ndarray:
+    """Template learning, eq. (1): w ← (1 − β) w + β (x ∧ w).
+
+    Mathematically the template can only go down (x ∧ w ≤ w), which is what makes ART learning
+    stable; rounding of the convex combination can overshoot w by one ulp, so the result is capped
+    at the old template.
+    """
+    new = (1.0 - learning_rate) * template + learning_rate * fuzzy_and(inputs, template)
+    return np.clip(np.minimum(new, template), 0.0, 1.0)
+
+
+def bidirectional_template_learning(
+    inputs: np.ndarray, template: np.ndarray, learning_rate: np.ndarray | float
+) -> np.ndarray:
+    """Bi-directional template learning (BiLearn), eq. (7): w ← (1 − β)(x ∨ w) + β (x ∧ w).
+
+    With β = 1 this is exactly eq. (1); with β < 1 the template can move up towards the input as
+    well as down, following the trend of a fluctuating Q value.
+    """
+    new = (1.0 - learning_rate) * fuzzy_or(inputs, template) + learning_rate * fuzzy_and(
+        inputs, template
+    )
+    return np.clip(new, 0.0, 1.0)
+
+
+def reinforced_confidence(confidence: np.ndarray | float, reinforcement_rate: float):
+    """Confidence reinforcement (§III-C): c ← c + η (1 − c)."""
+    return confidence + reinforcement_rate * (1.0 - confidence)
+
+
+def decayed_confidence(confidence: np.ndarray | float, decay_rate: float):
+    """Confidence decay after every trial (§III-C): c ← c − ζ c."""
+    return confidence - decay_rate * confidence
+
+
+def prunable(
+    confidence: np.ndarray, age: np.ndarray, confidence_threshold: float, age_threshold: int
+) -> np.ndarray:
+    """Pruning rule (§III-C): a node goes when c_j < c^rec and σ_j ≥ σ^old."""
+    return (confidence < confidence_threshold) & (age >= age_threshold)

@@ -1,0 +1,42 @@
+"""Default polarity rule for environments that give no ``info["polarity"]``.
+
+Teng & Tan 2015 (Section IV-A) only say the polarity ε(s, a) ∈ {0, 1} comes from "a
+polarization function aligned to the reward function". Environments of this package
+supply it; for any other environment this rule stands in [SPEC §2, choice].
+"""
+
+from __future__ import annotations
+
+__all__ = ["default_polarity"]
+
+
+def default_polarity(reward, previous_reward, success, *, first_step_polarity=0):
+    """Polarity ε(s, a) of a step, judged from the reward alone.
+
+    ε = 1 if the step reached a success terminal or its reward strictly exceeds the
+    previous step's reward; otherwise ε = 0 (no improvement, or a failure).
+
+    Parameters
+    ----------
+    reward : float
+        Reward r of this step.
+    previous_reward : float or None
+        Reward of the previous step of the same trial; ``None`` on the first step.
+    success : bool
+        Whether this step reached a success terminal.
+    first_step_polarity : {0, 1}, default 0
+        Polarity of a first step (``previous_reward is None``) that is not a success.
+        There is no earlier reward to improve on, so by default the step is not counted
+        as an improvement: 0 unless it succeeds [choice]. Pass 1 to give the first step
+        the benefit of the doubt instead.
+
+    Returns
+    -------
+    int
+        ε(s, a): 1 or 0.
+    """
+    if success:
+        return 1
+    if previous_reward is None:
+        return first_step_polarity
+    return 1 if reward > previous_reward else 0
