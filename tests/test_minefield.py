@@ -349,6 +349,10 @@ def test_no_valid_action_turns_the_vehicle_180_degrees():
     assert (info["position"], info["heading"], env.elapsed_steps) == ((0, 0), SE, 1)
     np.testing.assert_array_equal(info["action_mask"], [False, True, True, True, False])
     np.testing.assert_array_equal(obs, reference_observation(16, set(), (15, 15), (0, 0), SE))
+    # Moving into the corner facing out turns the vehicle round too.
+    place(env, (1, 1), NW)
+    _, _, _, _, info = env.step(STRAIGHT)
+    assert (info["position"], info["heading"]) == ((0, 0), SE)
 
 
 @pytest.mark.parametrize(

@@ -56,7 +56,7 @@ def _is_int(value: Any) -> bool:
 def _sector(dx: int, dy: int) -> int:
     """Compass sector (0 = N, clockwise) of the offset ``(dx, dy)`` from its signs; y grows south.
 
-    The offset (0, 0) -- the vehicle on the target -- has no sector; it maps to 0 [choice].
+    The offset (0, 0) -- the vehicle on the target -- has no sector; the caller handles it.
     """
     if dy < 0:
         return 0 if dx == 0 else (1 if dx > 0 else 7)
@@ -148,10 +148,13 @@ class MinefieldEnv(gym.Env):
     - ``"heading"``: an int 0..7, for this trial only (reversed if it leaves no valid action,
       see above).
 
-    Given mines and target become the layout that ``"per_run"`` keeps. A kept part must agree
-    with a given one. A bad option raises ``ValueError`` saying what is wrong: a cell off the
-    grid, duplicate mines, too many mines, a mine on the target, a start on a mine or on the
-    target, a heading outside 0..7, an unknown key. A value of ``None`` counts as not given.
+    Parts drawn at random avoid the given ones (random mines never land on a given target or
+    start). Given mines and target become the layout that ``"per_run"`` keeps. A kept part
+    must agree with a given one (e.g. new mines must miss the kept target).
+
+    A bad option raises ``ValueError`` saying what is wrong: a cell off the grid, duplicate
+    mines, too many mines, a mine on the target, a start on a mine or on the target, a heading
+    outside 0..7, an unknown key. A value of ``None`` counts as not given.
 
     ## Rewards
     [pack]: 1 on reaching the target; 0 on stepping onto a mine; otherwise ``1 / (1 + rd)``,
@@ -173,8 +176,9 @@ class MinefieldEnv(gym.Env):
     - ``"action_mask"``: ``np.ndarray`` of 5 bools, True where the action's step stays on the
       grid [pack]; mines do not mask actions.
     - ``"polarity"``: 1 if the step reached the target or brought the vehicle strictly closer
-      (Chebyshev) to it, else 0 -- a mine is 0 even when it is closer [SPEC §2, "aligned to the
-      reward"]. ``None`` after ``reset()``, where no step was taken [choice].
+      (Chebyshev) to it, else 0 -- a mine is 0 even when it is closer [paper: the polarity is
+      "aligned to the reward function"; the exact rule is a choice]. ``None`` after
+      ``reset()``, where no step was taken [choice].
     - ``"outcome"``: ``"success"``, ``"mine"``, ``"timeout"``, or ``None`` while the trial runs.
     - ``"distance"``: Chebyshev distance (int) from the vehicle to the target.
     - ``"position"``: the vehicle's cell ``(x, y)``.
@@ -214,6 +218,9 @@ class MinefieldEnv(gym.Env):
     """
 
     metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
+    #: Observation components that form a one-hot code (the bearing), as (start, stop) pairs.
+    #: A describing attribute only: encoders may complement-code the rest, not these.
+    one_hot_groups = ((BEARING_SLICE.start, BEARING_SLICE.stop),)
 
     def __init__(
         self,
@@ -460,7 +467,7 @@ class MinefieldEnv(gym.Env):
         return row.copy()
 
     def _observation_row(self, cell: int, heading: int) -> np.ndarray:
-        """Compute (and cache, read-only) the observation of the vehicle at ``cell``, ``heading``."""
+        """Compute, cache (read-only) and return the observation at ``cell`` facing ``heading``."""
         values = [0.0] * OBSERVATION_SIZE
         sonar, next_cell, mine_at = self._sonar_cache, self._next_cell, self._mine_at
         for k in range(N_SONARS):
@@ -478,10 +485,8 @@ class MinefieldEnv(gym.Env):
             values[k] = reading
         x, y = self._xy[cell]
         tx, ty = self._target_xy
-        if (x, y) == (tx, ty):
-            bearing = 0  # on the target: no direction [choice]
-        else:
-            bearing = (_sector(tx - x, ty - y) - heading) & 7
+        # On the target there is no direction: index 0 [choice].
+        bearing = 0 if (x, y) == (tx, ty) else (_sector(tx - x, ty - y) - heading) & 7
         values[N_SONARS + bearing] = 1.0
         row = np.array(values, dtype=np.float32)
         row.flags.writeable = False

@@ -42,7 +42,7 @@ GRID_GRAY: Color = (190, 190, 190)
 
 
 def blank_canvas(width_cells: int, height_cells: int, cell_px: int, color: Color = WHITE):
-    """A ``(height_cells * cell_px, width_cells * cell_px, 3)`` uint8 image filled with ``color``."""
+    """A ``(height_cells * cell_px, width_cells * cell_px, 3)`` uint8 image of ``color``."""
     canvas = np.empty((height_cells * cell_px, width_cells * cell_px, 3), dtype=np.uint8)
     canvas[:, :] = color
     return canvas
@@ -97,29 +97,15 @@ def draw_cross(
 def draw_arrow(
     canvas: np.ndarray, x: int, y: int, cell_px: int, direction: int, color: Color
 ) -> None:
-    """Draw a filled triangle in cell ``(x, y)`` pointing along compass ``direction`` (0 = N)."""
+    """Draw an arrow (head and shaft) in cell ``(x, y)`` along compass ``direction`` (0 = N)."""
     dx, dy = COMPASS_STEPS[direction % 8]
     norm = (dx * dx + dy * dy) ** 0.5
-    fx, fy = dx / norm, dy / norm  # forward unit vector (pixel axes: y down)
-    px, py = -fy, fx  # perpendicular
-    tip = (0.42 * fx, 0.42 * fy)
-    back = (-0.30 * fx, -0.30 * fy)
-    left = (back[0] + 0.30 * px, back[1] + 0.30 * py)
-    right = (back[0] - 0.30 * px, back[1] - 0.30 * py)
     u, v = _cell_coords(cell_px)
-    _cell_view(canvas, x, y, cell_px)[_in_triangle(u, v, tip, left, right)] = color
-
-
-def _in_triangle(u, v, a, b, c) -> np.ndarray:
-    """Boolean mask of the points ``(u, v)`` inside triangle ``abc`` (either winding)."""
-
-    def side(p, q):
-        return (u - q[0]) * (p[1] - q[1]) - (p[0] - q[0]) * (v - q[1])
-
-    s1, s2, s3 = side(a, b), side(b, c), side(c, a)
-    has_neg = (s1 < 0) | (s2 < 0) | (s3 < 0)
-    has_pos = (s1 > 0) | (s2 > 0) | (s3 > 0)
-    return ~(has_neg & has_pos)
+    along = (u * dx + v * dy) / norm  # pixel axes: y grows downwards, like the grid's rows
+    across = np.abs(u * dy - v * dx) / norm
+    head = (along >= 0.0) & (along <= 0.42) & (across <= 0.7 * (0.42 - along))
+    shaft = (along >= -0.38) & (along <= 0.0) & (across <= 0.09)
+    _cell_view(canvas, x, y, cell_px)[head | shaft] = color
 
 
 def text_grid(cells: Sequence[Sequence[str]], border: bool = True) -> str:
