@@ -42,16 +42,15 @@ def test_choice_function_by_hand():
     # Two fields. State: x = (0.2, 0.8), w = (0.5, 0.5): |x ∧ w| = 0.2 + 0.5 = 0.7, |w| = 1.0.
     # Action: x = (1, 0), w = (1, 0): |x ∧ w| = 1, |w| = 1.
     # T = 1/3 · 0.7 / (0.1 + 1.0) + 1/3 · 1 / (0.1 + 1) = (0.7 + 1) / 3.3 = 0.515151...
-    overlap = np.array([0.7, 1.0])
-    template_norm = np.array([1.0, 1.0])
-    value = choice_function(overlap, template_norm, np.array([0.1, 0.1]), np.array([1 / 3, 1 / 3]))
+    value = choice_function([0.7, 1.0], [1.0, 1.0], [0.1, 0.1], [1 / 3, 1 / 3])
     assert value == pytest.approx(1.7 / 3.3)
-    # Vectorized over two nodes, with unequal parameters: second node T = 0.5 · 0.3/(0.2 + 0.6).
+    # Vectorized over two nodes (one array per field), with unequal parameters:
+    # node 2: T = 0.5 · 0.3 / (0.2 + 0.6) + 0.5 · 0 / (0.1 + 1).
     many = choice_function(
-        np.array([[0.7, 1.0], [0.3, 0.0]]),
-        np.array([[1.0, 1.0], [0.6, 1.0]]),
-        np.array([0.2, 0.1]),
-        np.array([0.5, 0.5]),
+        [np.array([0.7, 0.3]), np.array([1.0, 0.0])],
+        [np.array([1.0, 0.6]), np.array([1.0, 1.0])],
+        [0.2, 0.1],
+        [0.5, 0.5],
     )
     np.testing.assert_allclose(many, [0.5 * 0.7 / 1.2 + 0.5 * 1 / 1.1, 0.5 * 0.3 / 0.8])
 

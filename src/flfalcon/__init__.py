@@ -13,6 +13,16 @@ Layers, each depending only on those above it in this list:
 - :mod:`flfalcon.cli`          -- the ``flfalcon`` command
 """
 
+from flfalcon.agents import (
+    PRESETS,
+    FalconAgent,
+    FalconConfig,
+    ModelFileError,
+    load_agent,
+    make_agent,
+    paper_name,
+    preset_switches,
+)
 from flfalcon.art import FusionART
 from flfalcon.envs import register_environments
 
@@ -20,4 +30,15 @@ __version__ = "0.1.0"
 
 register_environments()
 
-__all__ = ["FusionART", "__version__"]
+__all__ = [
+    "PRESETS",
+    "FalconAgent",
+    "FalconConfig",
+    "FusionART",
+    "ModelFileError",
+    "__version__",
+    "load_agent",
+    "make_agent",
+    "paper_name",
+    "preset_switches",
+]

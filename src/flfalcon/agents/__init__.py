@@ -1,0 +1,39 @@
+"""The learning agents: TD-FALCON, FL-FALCON and the baselines, each reachable by preset name."""
+
+from flfalcon.agents.base import TRIAL_FIELDS, Agent, TrainingHistory, TrialRecord
+from flfalcon.agents.baselines import QLearningAgent, QLearningConfig, RandomAgent
+from flfalcon.agents.config import FalconConfig
+from flfalcon.agents.encoding import ObservationEncoder
+from flfalcon.agents.falcon import FalconAgent, Rule
+from flfalcon.agents.persistence import ModelFileError, load_agent, save_agent
+from flfalcon.agents.presets import (
+    PRESET_TABLE,
+    PRESETS,
+    make_agent,
+    paper_name,
+    preset_config,
+    preset_switches,
+)
+
+__all__ = [
+    "PRESETS",
+    "PRESET_TABLE",
+    "TRIAL_FIELDS",
+    "Agent",
+    "FalconAgent",
+    "FalconConfig",
+    "ModelFileError",
+    "ObservationEncoder",
+    "QLearningAgent",
+    "QLearningConfig",
+    "RandomAgent",
+    "Rule",
+    "TrainingHistory",
+    "TrialRecord",
+    "load_agent",
+    "make_agent",
+    "paper_name",
+    "preset_config",
+    "preset_switches",
+    "save_agent",
+]

@@ -7,6 +7,8 @@ pass with exactly the arithmetic the tests check by hand.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 #: ψ of Algorithm 1, step 10: how far above the failed node's match the state vigilance is raised.
@@ -40,31 +42,37 @@ def norm(p: np.ndarray) -> np.ndarray:
 
 
 def choice_function(
-    overlap: np.ndarray,
-    template_norm: np.ndarray,
-    choice_parameters: np.ndarray,
-    contributions: np.ndarray,
+    overlaps: Sequence[np.ndarray | float],
+    template_norms: Sequence[np.ndarray | float],
+    choice_parameters: Sequence[float],
+    contributions: Sequence[float],
 ) -> np.ndarray:
     """Code activation, Algorithm 1 step 2: T_j = Σ_k γ^k |x^k ∧ w_j^k| / (α^k + |w_j^k|).
 
-    Parameters
-    ----------
-    overlap : (..., K) array of |x^k ∧ w_j^k|, one column per field taking part in the choice.
-    template_norm : (..., K) array of |w_j^k|.
-    choice_parameters : (K,) α^k.
-    contributions : (K,) γ^k.
+    Each argument holds one entry per field taking part in the choice: ``overlaps[k]`` is
+    |x^k ∧ w_j^k| and ``template_norms[k]`` is |w_j^k|, as scalars for one node or as arrays over
+    all nodes. The fields are added in the order given.
     """
-    return np.sum(contributions * overlap / (choice_parameters + template_norm), axis=-1)
+    total = 0.0
+    for overlap, template_norm, alpha, gamma in zip(
+        overlaps, template_norms, choice_parameters, contributions, strict=True
+    ):
+        total = total + gamma * overlap / (alpha + template_norm)
+    return total
 
 
-def match_function(overlap: np.ndarray, input_norm: np.ndarray) -> np.ndarray:
+def match_function(overlap: np.ndarray | float, input_norm: np.ndarray | float) -> np.ndarray:
     """Template matching, Algorithm 1 step 6: m_j^k = |x^k ∧ w_j^k| / |x^k|.
 
     A field whose input is all zeros (|x^k| = 0) matches every template perfectly, m = 1
     (SPEC §1): it carries no information to mismatch on.
     """
     overlap = np.asarray(overlap, dtype=float)
-    input_norm = np.broadcast_to(np.asarray(input_norm, dtype=float), overlap.shape)
+    input_norm = np.asarray(input_norm, dtype=float)
+    if input_norm.ndim == 0:
+        # One field: the common case in the search, kept free of masking work.
+        return overlap / input_norm if input_norm > 0.0 else np.ones_like(overlap)
+    input_norm = np.broadcast_to(input_norm, overlap.shape)
     safe = np.where(input_norm > 0.0, input_norm, 1.0)
     return np.where(input_norm > 0.0, overlap / safe, 1.0)
 

@@ -39,9 +39,10 @@ LEARNING_RULES = {
 
 DEFAULT_FIELD_NAMES = ("state", "action", "reward")
 
-# The first search chunk: the winner is usually among the few highest-scoring nodes, so the
-# search looks at these first and only sorts more of the network when they all fail.
-_FIRST_CHUNK = 8
+# How many nodes that could resonate the search jumps to before it sorts the rest.
+_MAX_JUMPS = 6
+# The first chunk of the sorted walk; each further chunk is four times larger.
+_FIRST_CHUNK = 16
 
 
 @dataclass(frozen=True)
@@ -339,11 +340,47 @@ class FusionART:
         np.minimum(self._weights[:, :n], x[:, None], out=block)
         return self._field_sums(block)
 
+    def field_overlap(self, field: int, x_field: np.ndarray) -> np.ndarray:
+        """|x^k ∧ w_j^k| of one field for every committed node, ``(n_nodes,)``.
+
+        ``x_field`` must already be validated. Summed in the same order as :meth:`overlaps`, so
+        agents that assemble overlaps field by field get bit-identical searches.
+        """
+        start, stop = self._field_ranges[field]
+        n = self._n
+        block = self._scratch[start:stop, :n]
+        np.minimum(self._weights[start:stop, :n], x_field[:, None], out=block)
+        total = block[0].copy()
+        for i in range(1, stop - start):
+            total += block[i]
+        return total
+
+    def node_field_overlap(self, node: int, field: int, x_field: np.ndarray) -> float:
+        """|x^k ∧ w_J^k| of one node, summed as :meth:`field_overlap` sums it."""
+        start, stop = self._field_ranges[field]
+        values = np.minimum(self._weights[start:stop, node], x_field)
+        total = values[0]
+        for v in values[1:]:
+            total += v
+        return float(total)
+
+    def template_norms(self, field: int) -> np.ndarray:
+        """Read-only |w_j^k| of one field for every committed node."""
+        view = self._weight_norms[field, : self._n].view()
+        view.flags.writeable = False
+        return view
+
+    def component(self, index: int) -> np.ndarray:
+        """Read-only row ``index`` of the concatenated templates over all committed nodes."""
+        view = self._weights[index, : self._n].view()
+        view.flags.writeable = False
+        return view
+
     def choice(self, inputs: Sequence[np.ndarray], choice_fields=None) -> np.ndarray:
         """Choice values T_j of all committed nodes over the given fields (Algorithm 1, step 2)."""
         x = self.validate_inputs(inputs)
         fields = self.validate_choice_fields(choice_fields)
-        return self._choice(self.overlaps(x), fields)
+        return self._choice(list(self.overlaps(x).T), fields)
 
     def uncommitted_choice(self, inputs: Sequence[np.ndarray], choice_fields=None) -> float:
         """T of the uncommitted node: its all-ones templates give |x ∧ w| = |x|, |w| = d_k."""
@@ -356,24 +393,22 @@ class FusionART:
         x = self.validate_inputs(inputs)
         return match_function(self.overlaps(x), self.input_norms(x))
 
-    def _choice(self, overlap: np.ndarray, fields: np.ndarray) -> np.ndarray:
-        norms = self._weight_norms[:, : self._n].T
-        if fields.size == self.n_fields:
-            return choice_function(overlap, norms, self.choice_parameters, self.contributions)
+    def _choice(self, overlaps: Sequence[np.ndarray], fields: np.ndarray) -> np.ndarray:
+        n = self._n
         return choice_function(
-            overlap[:, fields],
-            norms[:, fields],
-            self.choice_parameters[fields],
-            self.contributions[fields],
+            [overlaps[k] for k in fields],
+            [self._weight_norms[k, :n] for k in fields],
+            [self.choice_parameters[k] for k in fields],
+            [self.contributions[k] for k in fields],
         )
 
     def _uncommitted_choice(self, input_norm: np.ndarray, fields: np.ndarray) -> float:
         return float(
             choice_function(
-                input_norm[fields],
-                self._sizes_float[fields],
-                self.choice_parameters[fields],
-                self.contributions[fields],
+                [input_norm[k] for k in fields],
+                [self._sizes_float[k] for k in fields],
+                [self.choice_parameters[k] for k in fields],
+                [self.contributions[k] for k in fields],
             )
         )
 
@@ -398,66 +433,97 @@ class FusionART:
         x = self.validate_inputs(inputs)
         rho = self.validate_vigilances(vigilances)
         fields = self.validate_choice_fields(choice_fields)
-        return self.search_overlaps(
-            self.overlaps(x), self.input_norms(x), rho, fields, allow_perfect_mismatch
+        return self.search_fields(
+            list(self.overlaps(x).T), self.input_norms(x), rho, fields, allow_perfect_mismatch
         )
 
-    def search_overlaps(
+    def search_fields(
         self,
-        overlap: np.ndarray,
-        input_norm: np.ndarray,
-        vigilances: np.ndarray,
-        choice_fields: np.ndarray,
+        overlaps: Sequence[np.ndarray],
+        input_norms: Sequence[float],
+        vigilances: Sequence[float],
+        choice_fields: Sequence[int],
         allow_perfect_mismatch: bool = False,
     ) -> Resonance:
         """The search of :meth:`search` on precomputed overlaps, without input checks.
 
-        Agents that score several related inputs (one per action) compute the overlaps once and
-        call this directly; everything else should use :meth:`search`.
+        ``overlaps[k]`` is |x^k ∧ w_j^k| over all committed nodes. Agents that score several
+        related inputs (one per action) assemble these from one pass over the state templates
+        and call this directly; everything else should use :meth:`search`.
+
+        The walk is exact but rarely sorts. Every node in front of the winner failed, so the
+        state vigilance in front of node i is the running max of min(m^1 + ψ, 1) over the nodes
+        before it. The search therefore jumps straight to the best-scoring node that could still
+        resonate, checks it against the vigilance raised by every node in front of it, and only
+        falls back to walking a sorted list when several such jumps fail in a row.
         """
         state_vigilance = float(vigilances[0])
         if self._n == 0:
             return Resonance(UNCOMMITTED, state_vigilance)
-        choice = self._choice(overlap, choice_fields)
+        choice = self._choice(overlaps, choice_fields)
         # Nodes scoring below the uncommitted node are never reached: it always resonates.
-        candidates = np.flatnonzero(choice >= self._uncommitted_choice(input_norm, choice_fields))
+        candidates = np.flatnonzero(choice >= self._uncommitted_choice(input_norms, choice_fields))
         if candidates.size == 0:
             return Resonance(UNCOMMITTED, state_vigilance)
-        match = match_function(overlap[candidates], input_norm)
-        others_pass = np.all(match[:, 1:] >= vigilances[1:], axis=1)
-        state_match = match[:, 0]
+        scores = choice[candidates]
+        state_match = match_function(overlaps[0][candidates], input_norms[0])
+        others_pass = np.ones(candidates.size, dtype=bool)
+        for k in range(1, self.n_fields):
+            if vigilances[k] > 0.0:  # m >= 0 always passes a zero vigilance
+                others_pass &= match_function(overlaps[k][candidates], input_norms[k]) >= (
+                    vigilances[k]
+                )
         perfect = state_match >= 1.0 if allow_perfect_mismatch else None
-        candidate_choice = choice[candidates]
+        tracked = np.minimum(state_match + self.match_tracking_step, 1.0)
+        positions = np.arange(candidates.size)
 
-        # Walk the candidates in descending choice, a chunk at a time. Every node before the
-        # winner failed, so ρ^1 in front of position i is the running max of the tracked values
-        # of the nodes before it: one cumulative max replaces the per-node loop exactly.
-        remaining = np.arange(candidates.size)
+        def outcome(i: int, vigilance: float, resonant: bool) -> Resonance:
+            return Resonance(int(candidates[i]), vigilance, perfect_mismatch=not resonant)
+
+        # Jumps. ``behind`` marks the nodes not yet tried: after the last failed jump target.
+        behind = np.ones(candidates.size, dtype=bool)
+        for _ in range(_MAX_JUMPS):
+            could_stop = behind & others_pass & (state_match >= state_vigilance)
+            if perfect is not None:
+                could_stop |= behind & perfect
+            if not could_stop.any():
+                rest = tracked[behind]
+                final = max(state_vigilance, float(rest.max())) if rest.size else state_vigilance
+                return Resonance(UNCOMMITTED, final)
+            target_scores = np.where(could_stop, scores, -np.inf)
+            target = int(np.argmax(target_scores))  # the first index among equal scores
+            best = target_scores[target]
+            in_front = behind & ((scores > best) | ((scores == best) & (positions < target)))
+            if in_front.any():
+                state_vigilance = max(state_vigilance, float(tracked[in_front].max()))
+            resonant = bool(others_pass[target] and state_match[target] >= state_vigilance)
+            if resonant or (perfect is not None and perfect[target]):
+                return outcome(target, state_vigilance, resonant)
+            state_vigilance = max(state_vigilance, float(tracked[target]))
+            behind &= ~in_front
+            behind[target] = False
+
+        # Many failed jumps: walk the rest in descending choice, a chunk at a time.
+        remaining = np.flatnonzero(behind)
         chunk = _FIRST_CHUNK
         while remaining.size:
             if remaining.size > 2 * chunk:
-                scores = candidate_choice[remaining]
-                kth = np.partition(scores, scores.size - chunk)[scores.size - chunk]
-                in_head = scores >= kth
+                part = scores[remaining]
+                kth = np.partition(part, part.size - chunk)[part.size - chunk]
+                in_head = part >= kth
                 head, remaining = remaining[in_head], remaining[~in_head]
             else:
                 head, remaining = remaining, remaining[:0]
-            head = head[np.argsort(-candidate_choice[head], kind="stable")]
-            head_match = state_match[head]
-            tracked = np.minimum(head_match + self.match_tracking_step, 1.0)
+            head = head[np.argsort(-scores[head], kind="stable")]
             vigilance_before = np.maximum.accumulate(
-                np.concatenate(([state_vigilance], tracked[:-1]))
+                np.concatenate(([state_vigilance], tracked[head[:-1]]))
             )
-            resonant = others_pass[head] & (head_match >= vigilance_before)
+            resonant = others_pass[head] & (state_match[head] >= vigilance_before)
             stops = resonant | perfect[head] if perfect is not None else resonant
             if stops.any():
                 i = int(np.argmax(stops))
-                return Resonance(
-                    node=int(candidates[head[i]]),
-                    state_vigilance=float(vigilance_before[i]),
-                    perfect_mismatch=not bool(resonant[i]),
-                )
-            state_vigilance = float(max(vigilance_before[-1], tracked[-1]))
+                return outcome(int(head[i]), float(vigilance_before[i]), bool(resonant[i]))
+            state_vigilance = float(max(vigilance_before[-1], tracked[head[-1]]))
             chunk *= 4
         return Resonance(UNCOMMITTED, state_vigilance)
 
@@ -516,11 +582,18 @@ class FusionART:
         return self.learn_vector(x, rho, fields)
 
     def learn_vector(
-        self, x: np.ndarray, vigilances: np.ndarray, choice_fields: np.ndarray
+        self,
+        x: np.ndarray,
+        vigilances: np.ndarray,
+        choice_fields: np.ndarray,
+        overlaps: Sequence[np.ndarray] | None = None,
     ) -> Resonance:
-        """:meth:`learn` on an already validated concatenated input vector."""
-        resonance = self.search_overlaps(
-            self.overlaps(x),
+        """:meth:`learn` on an already validated concatenated input vector.
+
+        ``overlaps`` may pass the per-field overlaps of ``x`` when the caller has them.
+        """
+        resonance = self.search_fields(
+            list(self.overlaps(x).T) if overlaps is None else overlaps,
             self.input_norms(x),
             vigilances,
             choice_fields,

@@ -1,0 +1,233 @@
+"""What every agent shares: the training loop, the per-trial history and the action mask.
+
+The surface follows Stable-Baselines3 (``learn``, ``predict``, ``save``) with the per-step hooks
+of Algorithm 2 made public (``act``, ``observe``, ``end_trial``), so a user can also drive the
+agent from a loop of their own. An agent knows nothing of files or processes beyond its own
+model file.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator
+from dataclasses import asdict, dataclass, fields
+
+import gymnasium as gym
+import numpy as np
+
+#: Outcome names of a trial. Environments of this package report them in ``info["outcome"]``.
+SUCCESS = "success"
+TIMEOUT = "timeout"
+
+
+@dataclass(frozen=True)
+class TrialRecord:
+    """One trial of training, as the history and the experiment CSVs hold it."""
+
+    trial: int
+    outcome: str
+    success: bool
+    steps: int
+    episode_return: float
+    code_population: int
+    exploitation_rate: float
+    epsilon: float
+    reward_vigilance: float
+
+
+TRIAL_FIELDS = tuple(f.name for f in fields(TrialRecord))
+
+
+class TrainingHistory:
+    """The records of :meth:`Agent.learn`, one per trial, with column access."""
+
+    def __init__(self, records: list[TrialRecord] | None = None) -> None:
+        self.records: list[TrialRecord] = list(records or [])
+
+    def append(self, record: TrialRecord) -> None:
+        self.records.append(record)
+
+    def __len__(self) -> int:
+        return len(self.records)
+
+    def __iter__(self) -> Iterator[TrialRecord]:
+        return iter(self.records)
+
+    def __getitem__(self, index):
+        return self.records[index]
+
+    def column(self, name: str) -> np.ndarray:
+        """One field over all trials, e.g. ``history.column("success")``."""
+        if name not in TRIAL_FIELDS:
+            raise ValueError(f"unknown column {name!r}; expected one of {TRIAL_FIELDS}")
+        return np.array([getattr(r, name) for r in self.records])
+
+    def success_rate(self, window: int | None = None) -> float:
+        """Share of successful trials, over the last ``window`` trials or all of them."""
+        successes = self.column("success")
+        if window is not None:
+            successes = successes[-window:]
+        return float(successes.mean()) if successes.size else math.nan
+
+    def to_dicts(self) -> list[dict]:
+        return [asdict(r) for r in self.records]
+
+
+def action_mask_of(info: dict | None, n_actions: int) -> np.ndarray:
+    """``info["action_mask"]`` as booleans, or every action valid when the env gives none."""
+    if info is None or info.get("action_mask") is None:
+        return np.ones(n_actions, dtype=bool)
+    mask = np.asarray(info["action_mask"], dtype=bool)
+    if mask.shape != (n_actions,):
+        raise ValueError(
+            f"info['action_mask'] must hold {n_actions} booleans, got shape {mask.shape}"
+        )
+    return mask
+
+
+def outcome_of(info: dict, terminated: bool, truncated: bool, reward: float) -> str | None:
+    """The trial's outcome: ``info["outcome"]`` when the env reports it.
+
+    Otherwise [choice]: a termination with a positive reward is a success, any other
+    termination a ``"failure"``, a truncation a timeout. This suits the toy-text domains,
+    whose goal is the only rewarded terminal.
+    """
+    if info.get("outcome") is not None:
+        return str(info["outcome"])
+    if terminated:
+        return SUCCESS if reward > 0 else "failure"
+    if truncated:
+        return TIMEOUT
+    return None
+
+
+class Agent:
+    """Base class: subclasses implement ``act``, ``predict``, ``observe`` and ``end_trial``."""
+
+    #: The preset name this agent was built from, if any (set by ``make_agent``).
+    preset: str | None = None
+    #: ``{"id": ..., "kwargs": {...}}`` of the Gymnasium env it was made for, if known.
+    env_spec: dict | None = None
+
+    def __init__(self, action_space: gym.spaces.Space, seed: int = 0) -> None:
+        if not isinstance(action_space, gym.spaces.Discrete):
+            raise ValueError(
+                f"the agent needs a Discrete action space, got {type(action_space).__name__}"
+            )
+        self.n_actions = int(action_space.n)
+        self.seed = int(seed)
+        self.rng = np.random.default_rng(seed)
+        self._trial_steps = 0
+        self._trial_exploited = 0
+        self._trials_done = 0
+
+    # -- to be provided by subclasses
+    def act(self, obs, info: dict | None = None) -> int:
+        raise NotImplementedError
+
+    def predict(self, obs, info: dict | None = None, deterministic: bool = True) -> int:
+        raise NotImplementedError
+
+    def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> None:
+        raise NotImplementedError
+
+    def end_trial(self) -> None:
+        self._trials_done += 1
+
+    @property
+    def code_population(self) -> int:
+        return 0
+
+    @property
+    def epsilon(self) -> float:
+        return 1.0
+
+    @property
+    def reward_vigilance(self) -> float:
+        return math.nan
+
+    def save(self, path):
+        """Write the agent to an ``.npz`` model file (arrays + JSON, no pickle)."""
+        from flfalcon.agents.persistence import save_agent
+
+        return save_agent(self, path)
+
+    # -- shared
+    def random_valid_action(self, mask: np.ndarray) -> int:
+        """A uniformly random valid action; every action if none is valid."""
+        valid = np.flatnonzero(mask)
+        if valid.size == 0:
+            valid = np.arange(self.n_actions)
+        return int(valid[self.rng.integers(valid.size)])
+
+    def _count_step(self, exploited: bool) -> None:
+        self._trial_steps += 1
+        self._trial_exploited += int(exploited)
+
+    def run_trial(self, env: gym.Env, trial: int, seed: int | None = None) -> TrialRecord:
+        """One training trial of Algorithm 2: act, observe and learn until the episode ends."""
+        obs, info = env.reset(seed=seed)
+        self._trial_steps = 0
+        self._trial_exploited = 0
+        epsilon, vigilance = self.epsilon, self.reward_vigilance
+        episode_return, outcome = 0.0, None
+        terminated = truncated = False
+        while not (terminated or truncated):
+            action = self.act(obs, info)
+            next_obs, reward, terminated, truncated, info = env.step(action)
+            self.observe(obs, action, reward, next_obs, terminated, truncated, info)
+            episode_return += float(reward)
+            outcome = outcome_of(info, terminated, truncated, float(reward))
+            obs = next_obs
+        steps = self._trial_steps
+        exploitation = self._trial_exploited / steps if steps else 0.0
+        self.end_trial()
+        return TrialRecord(
+            trial=trial,
+            outcome=outcome or TIMEOUT,
+            success=outcome == SUCCESS,
+            steps=steps,
+            episode_return=episode_return,
+            code_population=self.code_population,
+            exploitation_rate=exploitation,
+            epsilon=float(epsilon),
+            reward_vigilance=float(vigilance),
+        )
+
+    def learn(
+        self,
+        env: gym.Env,
+        trials: int,
+        callback: Callable[[TrialRecord], bool | None] | None = None,
+        progress: bool = False,
+        seed: int | None = None,
+    ) -> TrainingHistory:
+        """Train for ``trials`` trials and return one :class:`TrialRecord` per trial.
+
+        ``seed`` seeds the environment's first reset (with ``layout="per_run"`` that fixes the
+        minefield for the whole run); later resets are unseeded and continue its generator.
+        ``callback(record)`` runs after every trial; returning ``False`` stops training early.
+        """
+        if int(trials) < 0:
+            raise ValueError(f"trials must be a non-negative integer, got {trials!r}")
+        history = TrainingHistory()
+        bar = None
+        if progress:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=int(trials), unit="trial")
+        try:
+            for t in range(int(trials)):
+                record = self.run_trial(
+                    env, self._trials_done + 1, seed=seed if t == 0 else None
+                )
+                history.append(record)
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix(success=f"{history.success_rate(100):.2f}")
+                if callback is not None and callback(record) is False:
+                    break
+        finally:
+            if bar is not None:
+                bar.close()
+        return history

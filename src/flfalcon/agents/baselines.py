@@ -1,0 +1,181 @@
+"""The paper's two baselines: tabular Q-learning and the Monte-Carlo random policy (SPEC §4)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+
+import gymnasium as gym
+import numpy as np
+
+from flfalcon.agents.base import SUCCESS, Agent, action_mask_of, outcome_of
+
+
+@dataclass
+class QLearningConfig:
+    """Tabular Q-learning with TD-FALCON's schedule and values, so the comparison is like for
+    like (SPEC §4): the same ε schedule, α, γ and initial Q."""
+
+    td_learning_rate: float = 0.1  # α
+    discount: float = 0.5  # γ
+    initial_q: float = 0.5
+    initial_epsilon: float = 0.5
+    epsilon_decay: float = 0.0005
+    min_epsilon: float = 0.005
+    # The bootstrap value at a terminal, as TD-FALCON uses it [pack]; set both to 0.0 for the
+    # textbook convention.
+    success_terminal_value: float = 1.0
+    failure_terminal_value: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    @classmethod
+    def parameter_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+    def validate(self) -> None:
+        for name in self.parameter_names():
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ValueError(f"{name} must be a number in [0, 1], got {value!r}")
+            if not 0.0 <= float(value) <= 1.0:
+                raise ValueError(f"{name} must lie in [0, 1], got {value!r}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> QLearningConfig:
+        unknown = sorted(set(data) - set(cls.parameter_names()))
+        if unknown:
+            raise ValueError(f"unknown Q-learning parameters {unknown}")
+        return cls(**data)
+
+
+def state_key(obs) -> bytes:
+    """The exact discrete state: the observation's bytes (no generalisation at all)."""
+    return np.ascontiguousarray(obs).tobytes()
+
+
+class QLearningAgent(Agent):
+    """Tabular Q-learning on the exact observation; code population = learned (s, a) entries."""
+
+    def __init__(
+        self,
+        observation_space: gym.spaces.Space,
+        action_space: gym.spaces.Space,
+        config: QLearningConfig | None = None,
+        seed: int = 0,
+    ) -> None:
+        super().__init__(action_space, seed)
+        self.observation_space = observation_space
+        self.config = config if config is not None else QLearningConfig()
+        self.config.validate()
+        self._epsilon = float(self.config.initial_epsilon)
+        # state key -> (Q values of every action, which entries have been learned)
+        self.table: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+        self._entries = 0
+
+    @classmethod
+    def for_env(cls, env: gym.Env, config: QLearningConfig | None = None, seed: int = 0):
+        return cls(env.observation_space, env.action_space, config, seed)
+
+    @property
+    def code_population(self) -> int:
+        return self._entries
+
+    @property
+    def epsilon(self) -> float:
+        return self._epsilon
+
+    def _check(self, obs) -> None:
+        if not self.observation_space.contains(np.asarray(obs, dtype=self.observation_space.dtype)):
+            raise ValueError(f"observation {obs!r} is outside the observation space {self.observation_space}")
+
+    def q_values(self, obs) -> np.ndarray:
+        row = self.table.get(state_key(obs))
+        return row[0].copy() if row is not None else np.full(self.n_actions, self.config.initial_q)
+
+    def _greedy(self, obs, mask, deterministic: bool) -> tuple[int, bool]:
+        row = self.table.get(state_key(obs))
+        if row is None or not row[1].any():
+            return -1, False
+        q = np.where(mask, row[0], -np.inf) if mask.any() else row[0]
+        best = np.flatnonzero(q == q.max())
+        if deterministic or best.size == 1:
+            return int(best[0]), True
+        return int(best[self.rng.integers(best.size)]), True
+
+    def act(self, obs, info: dict | None = None) -> int:
+        mask = action_mask_of(info, self.n_actions)
+        if self.rng.random() >= self._epsilon:
+            action, known = self._greedy(obs, mask, deterministic=False)
+            if known:
+                self._count_step(exploited=True)
+                return action
+        self._count_step(exploited=False)
+        return self.random_valid_action(mask)
+
+    def predict(self, obs, info: dict | None = None, deterministic: bool = True) -> int:
+        mask = action_mask_of(info, self.n_actions)
+        action, known = self._greedy(obs, mask, deterministic)
+        if known:
+            return action
+        if deterministic:
+            return int(np.flatnonzero(mask)[0]) if mask.any() else 0
+        return self.random_valid_action(mask)
+
+    def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> None:
+        c = self.config
+        action = int(action)
+        if not 0 <= action < self.n_actions:
+            raise ValueError(f"action must be in 0..{self.n_actions - 1}, got {action}")
+        self._check(obs)
+        info = info or {}
+        if terminated:
+            success = outcome_of(info, terminated, truncated, float(reward)) == SUCCESS
+            next_max = c.success_terminal_value if success else c.failure_terminal_value
+        else:
+            mask = action_mask_of(info, self.n_actions)
+            next_q = self.q_values(next_obs)
+            next_max = float(next_q[mask].max() if mask.any() else next_q.max())
+        key = state_key(obs)
+        row = self.table.get(key)
+        if row is None:
+            row = (np.full(self.n_actions, c.initial_q), np.zeros(self.n_actions, dtype=bool))
+            self.table[key] = row
+        q, learned = row
+        q[action] += c.td_learning_rate * (float(reward) + c.discount * next_max - q[action])
+        if not learned[action]:
+            learned[action] = True
+            self._entries += 1
+
+    def end_trial(self) -> None:
+        c = self.config
+        self._epsilon = max(self._epsilon - c.epsilon_decay, c.min_epsilon)
+        super().end_trial()
+
+
+class RandomAgent(Agent):
+    """The Monte-Carlo baseline: a uniformly random valid action every step, no learning."""
+
+    def __init__(self, observation_space, action_space, seed: int = 0) -> None:
+        super().__init__(action_space, seed)
+        self.observation_space = observation_space
+        self.config = None
+
+    @classmethod
+    def for_env(cls, env: gym.Env, config=None, seed: int = 0):
+        return cls(env.observation_space, env.action_space, seed)
+
+    def act(self, obs, info: dict | None = None) -> int:
+        self._count_step(exploited=False)
+        return self.random_valid_action(action_mask_of(info, self.n_actions))
+
+    def predict(self, obs, info: dict | None = None, deterministic: bool = True) -> int:
+        return self.random_valid_action(action_mask_of(info, self.n_actions))
+
+    def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> None:
+        action = int(action)
+        if not 0 <= action < self.n_actions:
+            raise ValueError(f"action must be in 0..{self.n_actions - 1}, got {action}")

@@ -1,0 +1,195 @@
+"""The hyperparameters of every FALCON system, in one dataclass.
+
+Defaults are Table I of Teng & Tan 2015 and SPEC §2-3; each field's comment gives its symbol and
+source. The four switches of SPEC §4 choose the system; a preset is only a name for one
+combination of them. Every [choice] the SPEC makes is a field here too, so a user can change it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+from flfalcon.rules import QPOLAR_UPDATE_MODES
+
+Q_ESTIMATES = ("bounded", "qpolar", "certainty")
+VIGILANCE_ADAPTATIONS = ("none", "downward", "bidirectional")
+ADAPTATION_SIGNALS = ("polarized", "estimated")
+TEMPLATE_LEARNING = ("standard", "bidirectional")
+DCA_CHOICE_FIELDS = ("all", "state")
+ADAPTED_VIGILANCE_MODES = ("learn", "learn_and_perform")
+CONFIDENCE_REINFORCEMENT = ("positive_polarity", "always")
+
+
+@dataclass
+class FalconConfig:
+    """Every parameter of a TD-FALCON / FL-FALCON agent, under a readable name."""
+
+    # --- the four switches (SPEC §4)
+    q_estimate: str = "bounded"  # "bounded" (2)(3), "qpolar" (4) or "certainty" (5)
+    reward_vigilance_adaptation: str = "none"  # "none", "downward" (6) or "bidirectional"
+    adaptation_signal: str = "polarized"  # "polarized" (PolarizedQ) or "estimated" (estQ)
+    template_learning: str = "standard"  # "standard" (1) or "bidirectional" (7, BiLearn)
+
+    # --- Fusion ART, Table I, per field (state, action, reward)
+    choice_parameters: tuple[float, float, float] = (0.1, 0.1, 0.1)  # α^k
+    contributions: tuple[float, float, float] = (1 / 3, 1 / 3, 1 / 3)  # γ^k
+    state_learning_rate: float = 1.0  # β^1
+    action_learning_rate: float = 1.0  # β^2
+    reward_learning_rate: float = 1.0  # β^3; BiLearn presets use 0.5 [SPEC choice]
+    state_vigilance: float = 0.95  # ρ^1
+    learn_action_vigilance: float = 1.0  # ρ^2 in LEARN
+    perform_action_vigilance: float = 0.0  # ρ^2 in PERFORM
+    match_tracking_step: float = 0.001  # ψ
+    overwrite_on_perfect_mismatch: bool = False  # the 2008 simulator's rule [pack], off
+
+    # --- reward vigilance ρ^3
+    learn_reward_vigilance: float = 0.5  # fixed ρ^3 in LEARN without adaptation [pack]
+    perform_reward_vigilance: float = 0.0  # fixed ρ^3 in PERFORM [pack]
+    initial_reward_vigilance: float = 1.0  # adaptive systems start high [SPEC choice]
+    # Where the adapted ρ^3 is used [SPEC choice]. §IV-B: ρ^3 "is used to select cognitive nodes
+    # that recommend action choices" (PERFORM), and PolarizedQ / estQ time it for LEARN. In LEARN
+    # alone it cannot act: Q moves by at most α per step, so a matching node passes any ρ^3 < ~0.9.
+    adapted_vigilance_modes: str = "learn_and_perform"
+    adaptation_rate: float = 0.5  # ν
+    upper_scale: float = 1.05  # α_u
+    lower_scale: float = 0.95  # α_l
+
+    # --- temporal difference learning, Table I
+    td_learning_rate: float = 0.1  # α of (2)
+    discount: float = 0.5  # γ of (3)
+    initial_q: float = 0.5  # the uncommitted node's Q [pack]
+
+    # --- Q-value Polarization (4), Table I
+    initial_good_q: float = 0.75  # Q_g
+    initial_bad_q: float = 0.25  # Q_b
+    polarity_margin: float = 0.5  # Q_m
+    q_upper_bound: float = 0.95  # ζ_g (also caps (5))
+    q_lower_bound: float = 0.10  # ζ_b
+    qpolar_update: str = "both"  # "both" [SPEC: literal reading] or "polarity"
+
+    # --- Certainty-Q (5)
+    certainty_temperature: float = 0.5  # T
+
+    # --- action selection, ε-greedy with Direct Code Access [pack]
+    initial_epsilon: float = 0.5
+    epsilon_decay: float = 0.0005  # subtracted after every trial
+    min_epsilon: float = 0.005
+    dca_choice_fields: str = "all"  # "all" as Algorithm 1 writes it; "state" as the pack does
+
+    # --- confidence and pruning, Table I
+    pruning: bool = True
+    initial_confidence: float = 0.5  # c_j(0)
+    confidence_reinforcement_rate: float = 0.5  # η
+    confidence_decay_rate: float = 0.0005  # ζ
+    pruning_confidence_threshold: float = 0.65  # c^rec
+    pruning_age_threshold: int = 50  # σ^old, trials
+    # Which LEARN steps reinforce the resonating node [SPEC choice: polarity 1 only].
+    confidence_reinforcement: str = "positive_polarity"
+
+    # --- environments without info["polarity"] (SPEC §2 [choice])
+    first_step_polarity: int = 0
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    @classmethod
+    def parameter_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+    def validate(self) -> None:
+        """Check every value; a bad one raises ``ValueError`` naming it and what was expected."""
+        choices = {
+            "q_estimate": Q_ESTIMATES,
+            "reward_vigilance_adaptation": VIGILANCE_ADAPTATIONS,
+            "adaptation_signal": ADAPTATION_SIGNALS,
+            "template_learning": TEMPLATE_LEARNING,
+            "adapted_vigilance_modes": ADAPTED_VIGILANCE_MODES,
+            "qpolar_update": QPOLAR_UPDATE_MODES,
+            "dca_choice_fields": DCA_CHOICE_FIELDS,
+            "confidence_reinforcement": CONFIDENCE_REINFORCEMENT,
+        }
+        for name, allowed in choices.items():
+            value = getattr(self, name)
+            if value not in allowed:
+                raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
+        unit_interval = (
+            "state_learning_rate",
+            "action_learning_rate",
+            "reward_learning_rate",
+            "state_vigilance",
+            "learn_action_vigilance",
+            "perform_action_vigilance",
+            "learn_reward_vigilance",
+            "perform_reward_vigilance",
+            "initial_reward_vigilance",
+            "adaptation_rate",
+            "td_learning_rate",
+            "discount",
+            "initial_q",
+            "initial_good_q",
+            "initial_bad_q",
+            "polarity_margin",
+            "q_upper_bound",
+            "q_lower_bound",
+            "initial_epsilon",
+            "epsilon_decay",
+            "min_epsilon",
+            "initial_confidence",
+            "confidence_reinforcement_rate",
+            "confidence_decay_rate",
+            "pruning_confidence_threshold",
+            "match_tracking_step",
+        )
+        for name in unit_interval:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ValueError(f"{name} must be a number in [0, 1], got {value!r}")
+            if not 0.0 <= float(value) <= 1.0:
+                raise ValueError(f"{name} must lie in [0, 1], got {value!r}")
+        for name in ("upper_scale", "lower_scale", "certainty_temperature"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0:
+                raise ValueError(f"{name} must be a positive number, got {value!r}")
+        for name in ("choice_parameters", "contributions"):
+            value = tuple(getattr(self, name))
+            if len(value) != 3 or not all(
+                isinstance(v, int | float) and not isinstance(v, bool) and 0.0 <= v <= 1.0
+                for v in value
+            ):
+                raise ValueError(f"{name} must be 3 numbers in [0, 1], got {value!r}")
+            setattr(self, name, tuple(float(v) for v in value))
+        if min(self.choice_parameters) <= 0.0:
+            raise ValueError(f"choice_parameters must be > 0, got {self.choice_parameters!r}")
+        if not isinstance(self.pruning_age_threshold, int) or self.pruning_age_threshold < 0:
+            raise ValueError(
+                f"pruning_age_threshold must be a non-negative integer, got "
+                f"{self.pruning_age_threshold!r}"
+            )
+        if self.first_step_polarity not in (0, 1):
+            raise ValueError(f"first_step_polarity must be 0 or 1, got {self.first_step_polarity!r}")
+        for name in ("pruning", "overwrite_on_perfect_mismatch"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
+        if self.initial_bad_q + self.polarity_margin > self.initial_good_q + 1e-12:
+            raise ValueError(
+                "QPolar needs initial_bad_q + polarity_margin <= initial_good_q, got "
+                f"{self.initial_bad_q} + {self.polarity_margin} > {self.initial_good_q}"
+            )
+
+    def to_dict(self) -> dict[str, Any]:
+        data = asdict(self)
+        for name in ("choice_parameters", "contributions"):
+            data[name] = list(data[name])
+        return data
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> FalconConfig:
+        unknown = sorted(set(data) - set(cls.parameter_names()))
+        if unknown:
+            raise ValueError(f"unknown FALCON parameters {unknown}")
+        values = dict(data)
+        for name in ("choice_parameters", "contributions"):
+            if name in values:
+                values[name] = tuple(values[name])
+        return cls(**values)

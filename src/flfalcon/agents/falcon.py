@@ -1,0 +1,430 @@
+"""TD-FALCON (Algorithm 2) and its FL-FALCON enhancements, as one configurable agent.
+
+One step of :meth:`FalconAgent.observe` reads top to bottom as SPEC §2-3 write it:
+
+1. Q(s, a) and max_a' Q(s', a') from the network (PERFORM-mode lookups);
+2. bounded Q-learning, eqs. (2)(3), with the success / failure terminal values;
+3. the Q estimate: as is, polarized by QPolar (4), or raised by Certainty-Q (5);
+4. with PolarizedQ, the reward vigilance adapts now, by (6) or BiReward;
+5. LEARN: the network learns (S, A, R = (Q, 1 − Q)) by eq. (1) or BiLearn (7);
+6. confidence reinforcement of the node that learned;
+7. with estQ, the reward vigilance adapts from the learned Q, for the next step.
+
+Every lookup shares one pass over the state templates: the action field is one-hot (or all
+ones) and the reward field has two values, so their overlaps are read straight from the
+template rows. That gives bit-for-bit the search :meth:`FusionART.search` would do.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+
+from flfalcon.agents.base import SUCCESS, Agent, action_mask_of, outcome_of
+from flfalcon.agents.config import FalconConfig
+from flfalcon.agents.encoding import ObservationEncoder
+from flfalcon.art import UNCOMMITTED, FusionART, norm
+from flfalcon.rules import (
+    QPolarState,
+    bidirectional_vigilance,
+    bootstrap_value,
+    bounded_q_update,
+    certainty,
+    certainty_q,
+    default_polarity,
+    downward_vigilance,
+    qpolar_step,
+    temporal_difference_error,
+)
+
+STATE, ACTION, REWARD = 0, 1, 2
+_STATE_AND_ACTION = np.array([STATE, ACTION])
+_ALL_FIELDS = np.array([STATE, ACTION, REWARD])
+_STATE_ONLY = np.array([STATE])
+
+
+@dataclass(frozen=True)
+class Rule:
+    """One committed node read as an IF-THEN rule."""
+
+    conditions: tuple[tuple[str, float, float], ...]  # (observation component, low, high)
+    action: int
+    q_value: float
+    confidence: float
+
+    def __str__(self) -> str:
+        parts = []
+        for name, low, high in self.conditions:
+            parts.append(f"{name} = {low:.3g}" if low == high else f"{name} in [{low:.3g}, {high:.3g}]")
+        condition = " AND ".join(parts) if parts else "anything"
+        return f"IF {condition} THEN action {self.action} (Q = {self.q_value:.3f})"
+
+
+class FalconAgent(Agent):
+    """A TD-FALCON or FL-FALCON agent; which one is set by :class:`FalconConfig`'s switches.
+
+    Parameters
+    ----------
+    observation_space : a bounded ``Box`` or a ``Discrete`` space.
+    action_space : a ``Discrete`` space.
+    config : the hyperparameters; Table I defaults when omitted.
+    seed : seeds the agent's own generator (exploration and tie-breaks).
+    one_hot_groups : observation components that are one-hot codes, left uncomplemented.
+    observation_labels : names of the observation components, for :meth:`rules`.
+    """
+
+    def __init__(
+        self,
+        observation_space: gym.spaces.Space,
+        action_space: gym.spaces.Space,
+        config: FalconConfig | None = None,
+        seed: int = 0,
+        one_hot_groups=(),
+        observation_labels=None,
+    ) -> None:
+        super().__init__(action_space, seed)
+        self.config = config if config is not None else FalconConfig()
+        self.config.validate()
+        self.observation_space = observation_space
+        self.one_hot_groups = tuple(tuple(int(v) for v in g) for g in one_hot_groups)
+        self.encoder = ObservationEncoder(observation_space, self.one_hot_groups)
+        self.observation_labels = observation_labels
+        c = self.config
+        self.network = FusionART(
+            (self.encoder.size, self.n_actions, 2),
+            choice_parameters=c.choice_parameters,
+            contributions=c.contributions,
+            learning_rates=(c.state_learning_rate, c.action_learning_rate, c.reward_learning_rate),
+            learning_rule=c.template_learning,
+            match_tracking_step=c.match_tracking_step,
+            overwrite_on_perfect_mismatch=c.overwrite_on_perfect_mismatch,
+            initial_confidence=c.initial_confidence,
+            confidence_reinforcement_rate=c.confidence_reinforcement_rate,
+            confidence_decay_rate=c.confidence_decay_rate,
+            pruning_confidence_threshold=c.pruning_confidence_threshold,
+            pruning_age_threshold=c.pruning_age_threshold,
+        )
+        self._epsilon = float(c.initial_epsilon)
+        self._adaptive = c.reward_vigilance_adaptation != "none"
+        self._reward_vigilance = float(
+            c.initial_reward_vigilance if self._adaptive else c.learn_reward_vigilance
+        )
+        self.qpolar = QPolarState(c.initial_good_q, c.initial_bad_q)
+        self._previous_reward: float | None = None
+        self._dca_fields = _ALL_FIELDS if c.dca_choice_fields == "all" else _STATE_ONLY
+        # Input norms |x^2|, |x^3| of the three kinds of lookup: one-hot A with R = (1, 1),
+        # A = all ones with R = (1, 0), and one-hot A with R = (Q, 1 - Q).
+        self._q_norms = (1.0, 2.0)
+        self._dca_norms = (float(self.n_actions), 1.0)
+        self._cache: dict[bytes, tuple[np.ndarray, float, np.ndarray]] = {}
+
+    # ------------------------------------------------------------------ properties
+
+    @classmethod
+    def for_env(cls, env: gym.Env, config: FalconConfig | None = None, seed: int = 0):
+        """An agent for ``env``, taking the env's one-hot groups and labels if it has them."""
+        unwrapped = env.unwrapped
+        return cls(
+            env.observation_space,
+            env.action_space,
+            config,
+            seed,
+            one_hot_groups=getattr(unwrapped, "one_hot_groups", ()),
+            observation_labels=getattr(unwrapped, "observation_labels", None),
+        )
+
+    @property
+    def code_population(self) -> int:
+        return self.network.n_nodes
+
+    @property
+    def epsilon(self) -> float:
+        return self._epsilon
+
+    @property
+    def reward_vigilance(self) -> float:
+        """ρ^3 used in LEARN mode: the adapted value, or the fixed one without adaptation."""
+        return self._reward_vigilance
+
+    @property
+    def perform_reward_vigilance(self) -> float:
+        c = self.config
+        if self._adaptive and c.adapted_vigilance_modes == "learn_and_perform":
+            return self._reward_vigilance
+        return c.perform_reward_vigilance
+
+    # ------------------------------------------------------------------ state overlaps
+
+    def _state(self, obs) -> tuple[np.ndarray, float, np.ndarray]:
+        """The encoded state, its norm |S| and its overlap with every node's state template.
+
+        Cached per observation, since one step looks up the same state several times; the
+        cache is patched whenever a node learns and cleared when nodes are pruned.
+        """
+        key = np.asarray(obs).tobytes()
+        entry = self._cache.get(key)
+        if entry is None:
+            x = self.encoder.encode(obs)
+            if len(self._cache) > 4:
+                self._cache.clear()
+            entry = (x, float(norm(x)), None)
+        x, state_norm, overlap = entry
+        if overlap is None or overlap.size != self.network.n_nodes:
+            overlap = self.network.field_overlap(STATE, x)
+        entry = (x, state_norm, overlap)
+        self._cache[key] = entry
+        return entry
+
+    def _after_learning(self, node: int, new_node: bool) -> None:
+        """Keep the cached state overlaps exact after node ``node`` learned or was committed."""
+        for key, (x, state_norm, overlap) in list(self._cache.items()):
+            value = self.network.node_field_overlap(node, STATE, x)
+            if new_node:
+                if overlap is not None and overlap.size == node:
+                    overlap = np.append(overlap, value)
+                else:
+                    overlap = None
+            elif overlap is not None:
+                overlap[node] = value
+            self._cache[key] = (x, state_norm, overlap)
+
+    # ------------------------------------------------------------------ lookups
+
+    def _q_lookup(self, state_overlap: np.ndarray, state_norm: float, action: int) -> float:
+        """Q(s, a): S, one-hot A, R = (1, 1); choice over S and A; vigilance (ρ^1, 0, 0)."""
+        net = self.network
+        if net.n_nodes == 0:
+            return self.config.initial_q
+        result = net.search_fields(
+            (state_overlap, net.component(self._action_row(action)), net.template_norms(REWARD)),
+            (state_norm, *self._q_norms),
+            (self.config.state_vigilance, 0.0, 0.0),
+            _STATE_AND_ACTION,
+        )
+        return self._q_of(result.node)
+
+    def _q_of(self, node: int) -> float:
+        if node == UNCOMMITTED:
+            return self.config.initial_q
+        return float(self.network.component(self._reward_row)[node])
+
+    def _action_row(self, action: int) -> int:
+        return self.encoder.size + action
+
+    @property
+    def _reward_row(self) -> int:
+        return self.encoder.size + self.n_actions
+
+    def q_values(self, obs) -> np.ndarray:
+        """Q(s, a) of every action, as the network reads them out (PERFORM-mode lookups)."""
+        _, state_norm, overlap = self._state(obs)
+        return np.array([self._q_lookup(overlap, state_norm, a) for a in range(self.n_actions)])
+
+    def _direct_code_access(self, obs) -> int:
+        """Direct Code Access: S, A = all ones, R = (1, 0); vigilance (ρ^1, ρ^2, ρ^3).
+
+        Returns the resonating node, or ``UNCOMMITTED``.
+        """
+        net = self.network
+        if net.n_nodes == 0:
+            return UNCOMMITTED
+        _, state_norm, state_overlap = self._state(obs)
+        c = self.config
+        return net.search_fields(
+            (state_overlap, net.template_norms(ACTION), net.component(self._reward_row)),
+            (state_norm, *self._dca_norms),
+            (c.state_vigilance, c.perform_action_vigilance, self.perform_reward_vigilance),
+            self._dca_fields,
+        ).node
+
+    def _best_action_of(self, node: int, deterministic: bool) -> int:
+        """argmax of w_J^2, the activity readout with A = all ones; ties random unless told."""
+        weights = self.network.readout(node, ACTION)
+        best = np.flatnonzero(weights == weights.max())
+        if deterministic or best.size == 1:
+            return int(best[0])
+        return int(best[self.rng.integers(best.size)])
+
+    # ------------------------------------------------------------------ acting
+
+    def act(self, obs, info: dict | None = None) -> int:
+        """ε-greedy action selection with Direct Code Access (Algorithm 2, steps 3-8)."""
+        mask = action_mask_of(info, self.n_actions)
+        if self.rng.random() < self._epsilon:
+            self._count_step(exploited=False)
+            return self.random_valid_action(mask)
+        node = self._direct_code_access(obs)
+        if node != UNCOMMITTED:
+            action = self._best_action_of(node, deterministic=False)
+            if mask[action]:
+                self._count_step(exploited=True)
+                return action
+        # No knowledge for this state, or it recommends an invalid move: explore.
+        self._count_step(exploited=False)
+        return self.random_valid_action(mask)
+
+    def predict(self, obs, info: dict | None = None, deterministic: bool = True) -> int:
+        """The greedy action from existing knowledge, without exploration or learning.
+
+        With ``deterministic=True`` ties go to the lowest action and, where Direct Code Access
+        finds nothing valid, the valid action with the highest Q(s, a) is taken; otherwise both
+        are drawn at random from the agent's generator.
+        """
+        mask = action_mask_of(info, self.n_actions)
+        node = self._direct_code_access(obs)
+        if node != UNCOMMITTED:
+            action = self._best_action_of(node, deterministic)
+            if mask[action]:
+                return action
+        if not deterministic:
+            return self.random_valid_action(mask)
+        q = np.where(mask, self.q_values(obs), -np.inf) if mask.any() else self.q_values(obs)
+        return int(np.argmax(q))
+
+    # ------------------------------------------------------------------ learning
+
+    def _polarity(self, reward: float, success: bool, info: dict) -> int:
+        if info.get("polarity") is not None:
+            return int(info["polarity"])
+        return default_polarity(
+            reward, self._previous_reward, success, first_step_polarity=self.config.first_step_polarity
+        )
+
+    def _adapt_reward_vigilance(self, q: float, polarity: int) -> None:
+        c = self.config
+        if c.reward_vigilance_adaptation == "downward":
+            self._reward_vigilance = downward_vigilance(
+                self._reward_vigilance, q, c.adaptation_rate, c.lower_scale
+            )
+        elif c.reward_vigilance_adaptation == "bidirectional":
+            self._reward_vigilance = bidirectional_vigilance(
+                self._reward_vigilance, q, polarity, c.adaptation_rate, c.lower_scale, c.upper_scale
+            )
+
+    def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> None:
+        """One learning step of Algorithm 2 (steps 9-11) with the FL-FALCON enhancements."""
+        c = self.config
+        net = self.network
+        action = int(action)
+        if not 0 <= action < self.n_actions:
+            raise ValueError(f"action must be in 0..{self.n_actions - 1}, got {action}")
+        reward = float(reward)
+        if not np.isfinite(reward):
+            raise ValueError(f"reward must be finite, got {reward}")
+        info = info or {}
+        success = outcome_of(info, terminated, truncated, reward) == SUCCESS
+        polarity = self._polarity(reward, success, info)
+
+        # 1. Q(s, a) and max_a' Q(s', a'), the latter over the valid actions of s'.
+        _, state_norm, state_overlap = self._state(obs)
+        q = self._q_lookup(state_overlap, state_norm, action)
+        if terminated:
+            next_max = bootstrap_value(0.0, True, success)
+        else:
+            mask = action_mask_of(info, self.n_actions)
+            _, next_norm, next_overlap = self._state(next_obs)
+            actions = np.flatnonzero(mask) if mask.any() else range(self.n_actions)
+            next_max = max(self._q_lookup(next_overlap, next_norm, a) for a in actions)
+            _, state_norm, state_overlap = self._state(obs)
+
+        # 2. Bounded Q-learning, (2)(3).
+        td_error = temporal_difference_error(reward, next_max, q, c.discount)
+        q_new = bounded_q_update(q, td_error, c.td_learning_rate)
+
+        # 3. The Q estimate.
+        if c.q_estimate == "qpolar":
+            self.qpolar, q_new = qpolar_step(
+                self.qpolar,
+                q_new,
+                polarity,
+                c.polarity_margin,
+                c.q_upper_bound,
+                c.q_lower_bound,
+                c.qpolar_update,
+            )
+        elif c.q_estimate == "certainty":
+            q_all = [self._q_lookup(state_overlap, state_norm, a) for a in range(self.n_actions)]
+            confidence = certainty(np.array(q_all), action, c.certainty_temperature)
+            q_new = certainty_q(q_new, polarity, confidence, c.q_upper_bound)
+
+        # 4. PolarizedQ: ρ^3 adapts from the estimate before this LEARN.
+        if self._adaptive and c.adaptation_signal == "polarized":
+            self._adapt_reward_vigilance(q_new, polarity)
+
+        # 5. LEARN: S, one-hot A, R = (Q, 1 - Q); choice over all fields; (ρ^1, ρ^2, ρ^3).
+        x, _, _ = self._state(obs)
+        reward_vector = np.array([q_new, 1.0 - q_new])
+        inputs = np.concatenate((x, np.eye(1, self.n_actions, action)[0], reward_vector))
+        reward_overlap = np.minimum(net.component(self._reward_row), q_new)
+        reward_overlap += np.minimum(net.component(self._reward_row + 1), 1.0 - q_new)
+        resonance = net.learn_vector(
+            inputs,
+            (c.state_vigilance, c.learn_action_vigilance, self._reward_vigilance),
+            _ALL_FIELDS,
+            overlaps=(state_overlap, net.component(self._action_row(action)), reward_overlap),
+        )
+        self._after_learning(resonance.node, resonance.new_node)
+
+        # 6. Confidence reinforcement of the node that learned.
+        if c.confidence_reinforcement == "always" or polarity == 1:
+            net.reinforce(resonance.node)
+
+        # 7. estQ: ρ^3 adapts from the learned Q(s, a), used from the next step on.
+        if self._adaptive and c.adaptation_signal == "estimated":
+            _, state_norm, state_overlap = self._state(obs)
+            learned_q = self._q_lookup(state_overlap, state_norm, action)
+            self._adapt_reward_vigilance(learned_q, polarity)
+
+        self._previous_reward = None if (terminated or truncated) else reward
+
+    def end_trial(self) -> None:
+        """After a trial: ε decays, nodes age and lose confidence, and weak old nodes go."""
+        c = self.config
+        self._epsilon = max(self._epsilon - c.epsilon_decay, c.min_epsilon)
+        self.network.decay_and_age()
+        if c.pruning and self.network.prune().size:
+            self._cache.clear()
+        self._previous_reward = None
+        super().end_trial()
+
+    # ------------------------------------------------------------------ reading the network
+
+    def rules(self) -> list[Rule]:
+        """The committed nodes as IF-THEN rules: state intervals -> action, with its Q value.
+
+        A continuous component whose interval covers its whole range, and a one-hot group the
+        node has generalised over (all zeros), are left out: the rule does not depend on them.
+        """
+        net = self.network
+        encoder = self.encoder
+        labels = self.observation_labels
+        templates = net.templates()
+        rules = []
+        for j in range(net.n_nodes):
+            state = templates[j, : encoder.size]
+            if encoder.kind == "discrete":
+                values = np.flatnonzero(state == 1.0) + encoder.start
+                conditions = [("state", float(v), float(v)) for v in values]
+            else:
+                components = np.concatenate((encoder.continuous, encoder.one_hot))
+                conditions = []
+                for component, (low, high) in zip(
+                    components, encoder.intervals(state), strict=True
+                ):
+                    name = labels[component] if labels is not None else f"x[{component}]"
+                    if component in encoder.one_hot:
+                        if low == 1.0:
+                            conditions.append((name, 1.0, 1.0))
+                    elif low > encoder.low[component] or high < encoder.high[component]:
+                        conditions.append((name, low, high))
+            rules.append(
+                Rule(
+                    conditions=tuple(conditions),
+                    action=self._best_action_of(j, deterministic=True),
+                    q_value=float(templates[j, self._reward_row]),
+                    confidence=float(net.confidence[j]),
+                )
+            )
+        return rules

@@ -1,0 +1,187 @@
+"""Every system of the paper's figures as a named preset (SPEC §4).
+
+A FALCON preset is only a name for one combination of :class:`FalconConfig`'s four switches (and
+BiLearn's reward learning rate); ``make_agent`` applies a user's overrides on top.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+
+from flfalcon.agents.base import Agent
+from flfalcon.agents.baselines import QLearningAgent, QLearningConfig, RandomAgent
+from flfalcon.agents.config import FalconConfig
+from flfalcon.agents.falcon import FalconAgent
+
+# BiLearn with β^3 = 1 would be eq. (1) again, so BiLearn systems learn the reward field at
+# half rate [SPEC §3 choice; the reproduction report sweeps it].
+_BILEARN = {"template_learning": "bidirectional", "reward_learning_rate": 0.5}
+
+
+@dataclass(frozen=True)
+class Preset:
+    name: str
+    paper_name: str
+    kind: str  # "falcon", "q-learning" or "monte-carlo"
+    switches: dict[str, Any] = field(default_factory=dict)
+    description: str = ""
+
+
+_PRESET_LIST = (
+    Preset(
+        "td-falcon",
+        "TD-FALCON",
+        "falcon",
+        {
+            "q_estimate": "bounded",
+            "reward_vigilance_adaptation": "none",
+            "template_learning": "standard",
+        },
+        "bounded Q-learning (2)(3), fixed reward vigilance, template learning (1)",
+    ),
+    Preset(
+        "td-falcon-rva",
+        "TD-FALCON-Reward-Vigilance-Adaptation",
+        "falcon",
+        {
+            "q_estimate": "bounded",
+            "reward_vigilance_adaptation": "downward",
+            "adaptation_signal": "estimated",
+            "template_learning": "standard",
+        },
+        "bounded Q, downward reward vigilance adaptation (6) from the learned Q",
+    ),
+    Preset(
+        "fl-falcon-polarizedq",
+        "FL-FALCON-PolarizedQ",
+        "falcon",
+        {
+            "q_estimate": "qpolar",
+            "reward_vigilance_adaptation": "bidirectional",
+            "adaptation_signal": "polarized",
+            **_BILEARN,
+        },
+        "QPolar (4), BiReward from the polarized Q, BiLearn (7)",
+    ),
+    Preset(
+        "fl-falcon-estq",
+        "FL-FALCON-estQ",
+        "falcon",
+        {
+            "q_estimate": "qpolar",
+            "reward_vigilance_adaptation": "bidirectional",
+            "adaptation_signal": "estimated",
+            **_BILEARN,
+        },
+        "QPolar (4), BiReward from the learned Q, BiLearn (7)",
+    ),
+    Preset(
+        "fl-falcon-certaintyq",
+        "FL-FALCON-CertaintyQ",
+        "falcon",
+        {
+            "q_estimate": "certainty",
+            "reward_vigilance_adaptation": "bidirectional",
+            "adaptation_signal": "polarized",
+            **_BILEARN,
+        },
+        "Certainty-Q (5), BiReward from the certainty-raised Q, BiLearn (7)",
+    ),
+    Preset(
+        "td-falcon-qpolar-estq-bilearn",
+        "TD-FALCON-QPolar-estQ-BiLearn",
+        "falcon",
+        {
+            "q_estimate": "qpolar",
+            "reward_vigilance_adaptation": "downward",
+            "adaptation_signal": "estimated",
+            **_BILEARN,
+        },
+        "QPolar (4), downward adaptation (6) from the learned Q, BiLearn (7)",
+    ),
+    Preset(
+        "td-falcon-qpolar-estq-bireward",
+        "TD-FALCON-QPolar-estQ-BiReward",
+        "falcon",
+        {
+            "q_estimate": "qpolar",
+            "reward_vigilance_adaptation": "bidirectional",
+            "adaptation_signal": "estimated",
+            "template_learning": "standard",
+        },
+        "QPolar (4), BiReward from the learned Q, template learning (1)",
+    ),
+    Preset(
+        "q-learning",
+        "Q-learning",
+        "q-learning",
+        {},
+        "tabular Q-learning on the exact observation, TD-FALCON's ε schedule, α, γ, initial Q",
+    ),
+    Preset(
+        "monte-carlo",
+        "Monte-Carlo-Simulation",
+        "monte-carlo",
+        {},
+        "uniformly random valid actions; no learning",
+    ),
+)
+
+PRESET_TABLE = {p.name: p for p in _PRESET_LIST}
+PRESETS = tuple(PRESET_TABLE)
+
+
+def get_preset(name: str) -> Preset:
+    if name not in PRESET_TABLE:
+        raise ValueError(f"unknown preset {name!r}; expected one of {', '.join(PRESETS)}")
+    return PRESET_TABLE[name]
+
+
+def preset_switches(name: str) -> dict[str, Any]:
+    """The parameters a preset sets, on top of the Table I defaults."""
+    return dict(get_preset(name).switches)
+
+
+def paper_name(name: str) -> str:
+    """The system's name in the paper's figures, e.g. ``FL-FALCON-PolarizedQ``."""
+    return get_preset(name).paper_name
+
+
+def preset_config(name: str, **overrides) -> FalconConfig | QLearningConfig | None:
+    """The configuration a preset gives, with ``overrides`` applied by parameter name."""
+    preset = get_preset(name)
+    if preset.kind == "monte-carlo":
+        if overrides:
+            raise ValueError(
+                f"preset 'monte-carlo' takes no parameters, got {sorted(overrides)}"
+            )
+        return None
+    config_class = FalconConfig if preset.kind == "falcon" else QLearningConfig
+    unknown = sorted(set(overrides) - set(config_class.parameter_names()))
+    if unknown:
+        raise ValueError(
+            f"unknown parameter(s) {unknown} for preset {name!r}; expected any of "
+            f"{', '.join(config_class.parameter_names())}"
+        )
+    return config_class(**{**preset.switches, **overrides})
+
+
+def make_agent(name: str, env: gym.Env, seed: int = 0, **overrides) -> Agent:
+    """Build the preset ``name`` for ``env``: ``make_agent("fl-falcon-polarizedq", env)``.
+
+    ``overrides`` set any parameter of the preset by its readable name, e.g.
+    ``make_agent("td-falcon", env, state_vigilance=0.9)``.
+    """
+    preset = get_preset(name)
+    config = preset_config(name, **overrides)
+    classes = {"falcon": FalconAgent, "q-learning": QLearningAgent, "monte-carlo": RandomAgent}
+    agent = classes[preset.kind].for_env(env, config, seed=seed)
+    agent.preset = name
+    spec = getattr(env, "spec", None)
+    if spec is not None:
+        kwargs = {k: v for k, v in spec.kwargs.items() if k != "render_mode"}
+        agent.env_spec = {"id": spec.id, "kwargs": kwargs}
+    return agent
