@@ -218,9 +218,7 @@ class Agent:
             bar = tqdm(total=int(trials), unit="trial")
         try:
             for t in range(int(trials)):
-                record = self.run_trial(
-                    env, self._trials_done + 1, seed=seed if t == 0 else None
-                )
+                record = self.run_trial(env, self._trials_done + 1, seed=seed if t == 0 else None)
                 history.append(record)
                 if bar is not None:
                     bar.update(1)

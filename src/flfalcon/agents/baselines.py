@@ -90,7 +90,9 @@ class QLearningAgent(Agent):
 
     def _check(self, obs) -> None:
         if not self.observation_space.contains(np.asarray(obs, dtype=self.observation_space.dtype)):
-            raise ValueError(f"observation {obs!r} is outside the observation space {self.observation_space}")
+            raise ValueError(
+                f"observation {obs!r} is outside the observation space {self.observation_space}"
+            )
 
     def q_values(self, obs) -> np.ndarray:
         row = self.table.get(state_key(obs))
@@ -107,6 +109,7 @@ class QLearningAgent(Agent):
         return int(best[self.rng.integers(best.size)]), True
 
     def act(self, obs, info: dict | None = None) -> int:
+        self._check(obs)
         mask = action_mask_of(info, self.n_actions)
         if self.rng.random() >= self._epsilon:
             action, known = self._greedy(obs, mask, deterministic=False)
@@ -169,6 +172,10 @@ class RandomAgent(Agent):
         return cls(env.observation_space, env.action_space, seed)
 
     def act(self, obs, info: dict | None = None) -> int:
+        if not self.observation_space.contains(np.asarray(obs, dtype=self.observation_space.dtype)):
+            raise ValueError(
+                f"observation {obs!r} is outside the observation space {self.observation_space}"
+            )
         self._count_step(exploited=False)
         return self.random_valid_action(action_mask_of(info, self.n_actions))
 

@@ -167,7 +167,9 @@ class FalconConfig:
                 f"{self.pruning_age_threshold!r}"
             )
         if self.first_step_polarity not in (0, 1):
-            raise ValueError(f"first_step_polarity must be 0 or 1, got {self.first_step_polarity!r}")
+            raise ValueError(
+                f"first_step_polarity must be 0 or 1, got {self.first_step_polarity!r}"
+            )
         for name in ("pruning", "overwrite_on_perfect_mismatch"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")

@@ -57,7 +57,9 @@ class Rule:
     def __str__(self) -> str:
         parts = []
         for name, low, high in self.conditions:
-            parts.append(f"{name} = {low:.3g}" if low == high else f"{name} in [{low:.3g}, {high:.3g}]")
+            parts.append(
+                f"{name} = {low:.3g}" if low == high else f"{name} in [{low:.3g}, {high:.3g}]"
+            )
         condition = " AND ".join(parts) if parts else "anything"
         return f"IF {condition} THEN action {self.action} (Q = {self.q_value:.3f})"
 
@@ -252,6 +254,7 @@ class FalconAgent(Agent):
     def act(self, obs, info: dict | None = None) -> int:
         """ε-greedy action selection with Direct Code Access (Algorithm 2, steps 3-8)."""
         mask = action_mask_of(info, self.n_actions)
+        self._state(obs)  # checks the observation; observe() reuses the cached overlaps
         if self.rng.random() < self._epsilon:
             self._count_step(exploited=False)
             return self.random_valid_action(mask)
@@ -289,7 +292,10 @@ class FalconAgent(Agent):
         if info.get("polarity") is not None:
             return int(info["polarity"])
         return default_polarity(
-            reward, self._previous_reward, success, first_step_polarity=self.config.first_step_polarity
+            reward,
+            self._previous_reward,
+            success,
+            first_step_polarity=self.config.first_step_polarity,
         )
 
     def _adapt_reward_vigilance(self, q: float, polarity: int) -> None:

@@ -56,9 +56,10 @@ def _space_from_json(data: dict[str, Any]) -> gym.spaces.Space:
         return gym.spaces.Discrete(int(data["n"]), start=int(data.get("start", 0)))
     if kind == "Box":
         shape = tuple(int(s) for s in data["shape"])
-        low = np.asarray(data["low"], dtype=float).reshape(shape)
-        high = np.asarray(data["high"], dtype=float).reshape(shape)
-        return gym.spaces.Box(low, high, shape, dtype=np.dtype(data["dtype"]))
+        dtype = np.dtype(data["dtype"])
+        low = np.asarray(data["low"], dtype=dtype).reshape(shape)
+        high = np.asarray(data["high"], dtype=dtype).reshape(shape)
+        return gym.spaces.Box(low, high, shape, dtype=dtype)
     raise ModelFileError(f"unknown observation space type {kind!r} in model file")
 
 

@@ -155,9 +155,7 @@ def preset_config(name: str, **overrides) -> FalconConfig | QLearningConfig | No
     preset = get_preset(name)
     if preset.kind == "monte-carlo":
         if overrides:
-            raise ValueError(
-                f"preset 'monte-carlo' takes no parameters, got {sorted(overrides)}"
-            )
+            raise ValueError(f"preset 'monte-carlo' takes no parameters, got {sorted(overrides)}")
         return None
     config_class = FalconConfig if preset.kind == "falcon" else QLearningConfig
     unknown = sorted(set(overrides) - set(config_class.parameter_names()))

@@ -330,8 +330,15 @@ class FusionART:
         return sums.T
 
     def input_norms(self, x: np.ndarray) -> np.ndarray:
-        """|x^k| of each field of a concatenated input vector."""
-        return self._field_sums(x[:, None])[0]
+        """|x^k| of each field of a concatenated input vector, summed as :func:`norm` sums."""
+        values = x.tolist()  # plain floats: a short sequential sum without numpy call overhead
+        norms = []
+        for start, stop in self._field_ranges:
+            total = values[start]
+            for v in values[start + 1 : stop]:
+                total += v
+            norms.append(total)
+        return np.array(norms)
 
     def overlaps(self, x: np.ndarray) -> np.ndarray:
         """|x^k ∧ w_j^k| for every committed node and field, ``(n_nodes, K)``: one pass."""
@@ -470,8 +477,8 @@ class FusionART:
         others_pass = np.ones(candidates.size, dtype=bool)
         for k in range(1, self.n_fields):
             if vigilances[k] > 0.0:  # m >= 0 always passes a zero vigilance
-                others_pass &= match_function(overlaps[k][candidates], input_norms[k]) >= (
-                    vigilances[k]
+                others_pass &= (
+                    match_function(overlaps[k][candidates], input_norms[k]) >= (vigilances[k])
                 )
         perfect = state_match >= 1.0 if allow_perfect_mismatch else None
         tracked = np.minimum(state_match + self.match_tracking_step, 1.0)
