@@ -1,0 +1,540 @@
+"""The ``flfalcon`` command: reproduce the paper's experiments, run your own, train and watch.
+
+::
+
+    flfalcon reproduce minefield [--runs 20] [--trials 2000] [--agents a,b,...] [--out DIR]
+                                 [--workers N] [--backend local|ray] [--ray-address ADDR]
+                                 [--seed S] [--quick] [--force]
+    flfalcon run EXPERIMENT.toml [same options]
+    flfalcon plot DIR            redraw the figures from the stored runs
+    flfalcon summary DIR         rewrite summary.csv / summary.md from the stored runs
+    flfalcon agents              the presets and their switches
+    flfalcon train ENV_ID --agent NAME --trials N --save model.npz
+    flfalcon play model.npz [--episodes K] [--render ansi|gif] [--out FILE]
+    flfalcon demo
+
+Exit status: 0 done, 1 a run failed, 2 a usage or configuration error (one line on stderr),
+130 interrupted (Ctrl-C; the complete runs are kept and the same command resumes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+__all__ = ["main"]
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+class UsageError(Exception):
+    """A mistake on the command line; printed as one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line on stderr (and still exit status 2)."""
+
+    def error(self, message: str):
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
+    return value
+
+
+def _value(text: str) -> Any:
+    """A command-line value: JSON if it parses (numbers, true/false, lists), else the string."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def parse_assignments(items: list[str] | None, what: str) -> dict[str, Any]:
+    """``--env-kwargs`` / ``--param`` values: a JSON object, or ``key=value`` pairs."""
+    out: dict[str, Any] = {}
+    for item in items or []:
+        item = item.strip()
+        if item.startswith("{"):
+            try:
+                data = json.loads(item)
+            except json.JSONDecodeError as e:
+                raise UsageError(f"{what}: not a JSON object: {e}") from None
+            if not isinstance(data, dict):
+                raise UsageError(f"{what}: expected a JSON object, got {item!r}")
+            out.update(data)
+            continue
+        for pair in item.replace(",", " ").split():
+            key, sep, value = pair.partition("=")
+            if not sep or not key:
+                raise UsageError(f"{what}: expected key=value or a JSON object, got {pair!r}")
+            out[key] = _value(value)
+    return out
+
+
+# -- reproduce / run
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("what to run (overrides the experiment file)")
+    g.add_argument("--runs", type=_positive_int, help="runs per system (minefield: 20)")
+    g.add_argument("--trials", type=_positive_int, help="trials per run (minefield: 2000)")
+    g.add_argument(
+        "--agents",
+        metavar="A,B,...",
+        help="only these systems, by label (the preset names for minefield; see `flfalcon agents`)",
+    )
+    g.add_argument("--seed", type=_non_negative_int, help="experiment seed (minefield: 2015)")
+    g.add_argument(
+        "--quick",
+        action="store_true",
+        help="the file's small [quick] setting (minefield: 2 runs x 300 trials, about a minute); "
+        "default output results/<name>-quick",
+    )
+    g = p.add_argument_group("where and how")
+    g.add_argument("--out", metavar="DIR", help="output directory (default results/<name>)")
+    g.add_argument(
+        "--workers",
+        type=_positive_int,
+        help="parallel workers (default: every core; 1 runs in this process)",
+    )
+    g.add_argument(
+        "--backend",
+        choices=("local", "ray"),
+        default="local",
+        help="local: a process pool on this machine (default); ray: Ray tasks "
+        "(needs flfalcon[ray])",
+    )
+    g.add_argument(
+        "--ray-address",
+        metavar="ADDR",
+        help="join this Ray cluster (e.g. auto, ray://host:10001); default: start a local one",
+    )
+    g.add_argument(
+        "--force",
+        action="store_true",
+        help="accept a configuration that differs from DIR/manifest.json (runs it would "
+        "compute differently are moved to DIR/discarded/)",
+    )
+    g.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _run(experiment_path: Path, source: str, args) -> int:
+    from flfalcon.experiments import load_experiment, run_experiment
+
+    experiment = load_experiment(experiment_path)
+    agents = None
+    if args.agents is not None:
+        agents = [a.strip() for a in args.agents.split(",") if a.strip()]
+    experiment = experiment.with_changes(
+        runs=args.runs, trials=args.trials, seed=args.seed, systems=agents, quick=args.quick
+    )
+    out = (
+        Path(args.out)
+        if args.out
+        else Path("results") / (experiment.name + ("-quick" if args.quick else ""))
+    )
+    if args.ray_address and args.backend != "ray":
+        raise UsageError("--ray-address needs --backend ray")
+    report = run_experiment(
+        experiment,
+        out,
+        backend=args.backend,
+        workers=args.workers,
+        ray_address=args.ray_address,
+        force=args.force,
+        progress=not args.no_progress,
+        source=source,
+    )
+    print(
+        f"done: {report.total} runs ({report.completed} new, {report.skipped} resumed) in "
+        f"{report.seconds:.1f} s",
+        file=sys.stderr,
+    )
+    if report.summary:
+        print(report.summary[1].read_text(encoding="utf-8"))
+        print(f"summary: {report.summary[0]}, {report.summary[1]}", file=sys.stderr)
+    for path in report.figures:
+        print(f"figure: {path}", file=sys.stderr)
+    return EXIT_OK
+
+
+def cmd_reproduce(args) -> int:
+    from flfalcon.experiments import experiment_file
+
+    path = experiment_file(args.experiment)
+    return _run(path, f"flfalcon:{args.experiment}", args)
+
+
+def cmd_run(args) -> int:
+    path = Path(args.experiment)
+    return _run(path, str(path.resolve()), args)
+
+
+def cmd_plot(args) -> int:
+    from flfalcon.experiments import experiment_of
+    from flfalcon.experiments.plotting import plot_figures
+
+    experiment = experiment_of(args.dir)
+    paths = plot_figures(Path(args.dir), experiment)
+    if not paths:
+        print(f"{args.dir}: the experiment names no [[figures]]", file=sys.stderr)
+    for path in paths:
+        print(path)
+    return EXIT_OK
+
+
+def cmd_summary(args) -> int:
+    from flfalcon.experiments import experiment_of
+    from flfalcon.experiments.summary import write_summary
+
+    experiment = experiment_of(args.dir)
+    csv_path, md_path = write_summary(Path(args.dir), experiment)
+    print(md_path.read_text(encoding="utf-8"))
+    print(f"summary: {csv_path}, {md_path}", file=sys.stderr)
+    return EXIT_OK
+
+
+# -- agents / train / play / demo
+
+
+def cmd_agents(args) -> int:
+    import flfalcon.agents as agents
+
+    width = max(len(n) for n in agents.PRESETS)
+    for name in agents.PRESETS:
+        preset = agents.PRESET_TABLE.get(name) if hasattr(agents, "PRESET_TABLE") else None
+        paper = agents.paper_name(name) if hasattr(agents, "paper_name") else ""
+        print(f"{name:<{width}}  {paper}")
+        description = getattr(preset, "description", "")
+        if description:
+            print(f"{'':<{width}}  {description}")
+        switches = agents.preset_switches(name)
+        text = ", ".join(f"{k}={v}" for k, v in switches.items()) or "(no switches)"
+        print(f"{'':<{width}}  {text}")
+    return EXIT_OK
+
+
+def _make_env(env_id: str, kwargs: dict[str, Any], render_mode: str | None = None):
+    import gymnasium as gym
+
+    import flfalcon  # noqa: F401 - registers flfalcon/... ids
+
+    try:
+        if render_mode is not None:
+            return gym.make(env_id, render_mode=render_mode, **kwargs)
+        return gym.make(env_id, **kwargs)
+    except Exception as e:  # unknown id, bad kwargs: the user's input, not a bug
+        raise UsageError(f"cannot make environment {env_id!r} with {kwargs}: {e}") from None
+
+
+def _make_agent(name: str, env, seed: int, params: dict[str, Any]):
+    import flfalcon.agents as agents
+
+    try:
+        return agents.make_agent(name, env, seed=seed, **params)
+    except (ValueError, TypeError) as e:
+        raise UsageError(str(e)) from None
+
+
+def cmd_train(args) -> int:
+    env_kwargs = parse_assignments(args.env_kwargs, "--env-kwargs")
+    params = parse_assignments(args.param, "--param")
+    env = _make_env(args.env_id, env_kwargs)
+    agent = _make_agent(args.agent, env, args.seed, params)
+    started = time.perf_counter()
+    history = agent.learn(env, args.trials, progress=args.progress, seed=args.seed)
+    seconds = time.perf_counter() - started
+    env.close()
+    spec = getattr(agent, "env_spec", None)
+    # The training seed fixes a per-run layout; `play` replays it by default.
+    spec = dict(spec or {"id": args.env_id, "kwargs": env_kwargs}, seed=args.seed)
+    agent.env_spec = spec
+    saved = Path(agent.save(args.save) or args.save)
+    window = min(100, len(history))
+    print(
+        f"trained {args.agent} on {args.env_id} for {len(history)} trials in {seconds:.1f} s: "
+        f"success rate over the last {window} trials {history.success_rate(window):.1%}, "
+        f"code population {agent.code_population}"
+    )
+    print(f"saved {saved}")
+    return EXIT_OK
+
+
+def _env_spec_of(agent, model: Path, args) -> tuple[str, dict[str, Any], int]:
+    spec = getattr(agent, "env_spec", None) or {}
+    sidecar = Path(str(model) + ".env.json")
+    if not spec and sidecar.exists():
+        spec = json.loads(sidecar.read_text(encoding="utf-8"))
+    env_id = args.env or spec.get("id")
+    if not env_id:
+        raise UsageError(f"{model} does not record its environment; pass --env ENV_ID")
+    kwargs = dict(spec.get("kwargs", {})) if not args.env or args.env == spec.get("id") else {}
+    kwargs.update(parse_assignments(args.env_kwargs, "--env-kwargs"))
+    seed = args.seed if args.seed is not None else int(spec.get("seed", 0))
+    return env_id, kwargs, seed
+
+
+def _write_gif(frames: list, path: Path, fps: float) -> None:
+    # Pillow comes with matplotlib; writing its frames directly keeps the pixels exact.
+    from PIL import Image
+
+    images = [Image.fromarray(f) for f in frames]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    images[0].save(
+        path,
+        save_all=True,
+        append_images=images[1:],
+        duration=max(1, round(1000 / fps)),
+        loop=0,
+    )
+
+
+def cmd_play(args) -> int:
+    import flfalcon.agents as agents
+
+    model = Path(args.model)
+    if not model.exists():
+        raise UsageError(f"no model file {str(model)!r}")
+    try:
+        agent = agents.load_agent(model)
+    except (ValueError, OSError) as e:
+        raise UsageError(f"{model}: cannot load the model: {e}") from None
+    env_id, kwargs, seed = _env_spec_of(agent, model, args)
+    mode = "rgb_array" if args.render == "gif" else "ansi"
+    env = _make_env(env_id, kwargs, render_mode=mode)
+    text: list[str] = []
+    frames: list = []
+    successes = 0
+    for episode in range(1, args.episodes + 1):
+        obs, info = env.reset(seed=seed if episode == 1 else None)
+        done, steps, total, outcome = False, 0, 0.0, None
+        while True:
+            frame = env.render()
+            if mode == "ansi":
+                block = f"episode {episode}/{args.episodes}, step {steps}\n{frame}\n"
+                if args.out:
+                    text.append(block)
+                else:
+                    print(block, flush=True)
+                    if args.delay:
+                        time.sleep(args.delay)
+            else:
+                frames.append(frame)
+            if done:
+                break
+            action = agent.predict(obs, info, deterministic=True)
+            obs, reward, terminated, truncated, info = env.step(action)
+            steps, total = steps + 1, total + float(reward)
+            done = terminated or truncated
+            outcome = info.get("outcome")
+        if mode == "rgb_array":
+            frames.extend([frames[-1]] * 3)  # hold the last frame of an episode
+        successes += outcome == "success"
+        line = f"episode {episode}: {outcome or 'ended'} after {steps} steps, return {total:.3f}"
+        (text.append(line + "\n") if args.out and mode == "ansi" else print(line))
+    env.close()
+    print(f"{successes}/{args.episodes} episodes succeeded")
+    if mode == "rgb_array":
+        out = Path(args.out or "play.gif")
+        _write_gif(frames, out, args.fps)
+        print(f"wrote {out} ({len(frames)} frames)")
+    elif args.out:
+        Path(args.out).write_text("".join(text), encoding="utf-8")
+        print(f"wrote {args.out}")
+    return EXIT_OK
+
+
+def cmd_demo(args) -> int:
+    from flfalcon.envs import MINEFIELD_ID
+
+    env = _make_env(MINEFIELD_ID, {"layout": "per_run"})
+    agent = _make_agent(args.agent, env, args.seed, {})
+    print(f"training {args.agent} on {MINEFIELD_ID} (16 x 16, 10 mines) for {args.trials} trials")
+    history = agent.learn(env, args.trials, progress=True, seed=args.seed)
+    env.close()
+    window = min(100, len(history))
+    print(f"success rate over the last {window} trials: {history.success_rate(window):.1%}")
+    print(f"code population: {agent.code_population}")
+    return EXIT_OK
+
+
+# -- the parser
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="flfalcon",
+        description="FL-FALCON, TD-FALCON and Fusion ART (Teng & Tan, WI-IAT 2015): reproduce the "
+        "paper's experiments, run your own grids, train and watch agents.",
+        epilog="Run `flfalcon COMMAND --help` for a command's options.",
+    )
+    from flfalcon import __version__
+
+    parser.add_argument("--version", action="version", version=f"flfalcon {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    p = sub.add_parser(
+        "reproduce",
+        help="run one of the paper's experiments (a shipped experiment file)",
+        description="Run one of the paper's experiments. `reproduce minefield` runs the shipped "
+        "file flfalcon/experiments/presets/minefield.toml (Figs. 3 and 4): 9 systems x 20 runs "
+        "x 2,000 trials. Outputs under DIR: manifest.json, runs/<system>/run-<k>.csv, "
+        "summary.csv, summary.md, figures/*.png. Running the same command again resumes.",
+    )
+    p.add_argument("experiment", metavar="EXPERIMENT", help="a shipped experiment: minefield")
+    _add_run_options(p)
+    p.set_defaults(func=cmd_reproduce)
+
+    p = sub.add_parser(
+        "run",
+        help="run an experiment file of your own (TOML)",
+        description="Run the experiment grid of a TOML file, with the same outputs and "
+        "resume/refusal rules as `reproduce`. Start from a copy of the shipped minefield.toml "
+        "(python -c 'import flfalcon.experiments as e; print(e.experiment_file(\"minefield\"))').",
+    )
+    p.add_argument("experiment", metavar="EXPERIMENT.toml")
+    _add_run_options(p)
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser(
+        "plot",
+        help="redraw an experiment's figures from its stored runs",
+        description="Redraw DIR/figures/*.png from DIR/manifest.json and DIR/runs/ alone.",
+    )
+    p.add_argument("dir", metavar="DIR")
+    p.set_defaults(func=cmd_plot)
+
+    p = sub.add_parser(
+        "summary",
+        help="rewrite an experiment's summary from its stored runs",
+        description="Rewrite DIR/summary.csv and DIR/summary.md from the stored runs, and print "
+        "the markdown.",
+    )
+    p.add_argument("dir", metavar="DIR")
+    p.set_defaults(func=cmd_summary)
+
+    p = sub.add_parser(
+        "agents",
+        help="list the presets and their switches",
+        description="List every preset: its name in the paper, and the switches it sets on top "
+        "of the Table I defaults.",
+    )
+    p.set_defaults(func=cmd_agents)
+
+    p = sub.add_parser(
+        "train",
+        help="train one agent and save it",
+        description="Train a preset on a Gymnasium environment and save the model (.npz, with "
+        "the environment id, kwargs and seed, for `flfalcon play`).",
+    )
+    p.add_argument("env_id", metavar="ENV_ID", help="e.g. flfalcon/Minefield-v0")
+    p.add_argument("--agent", required=True, metavar="NAME", help="a preset (flfalcon agents)")
+    p.add_argument("--trials", type=_positive_int, required=True, help="training trials")
+    p.add_argument("--save", required=True, metavar="PATH", help="model file, e.g. model.npz")
+    p.add_argument("--seed", type=_non_negative_int, default=0, help="agent and environment seed")
+    p.add_argument(
+        "--env-kwargs",
+        action="append",
+        metavar="KW",
+        help="environment arguments: a JSON object or key=value pairs, e.g. layout=per_run",
+    )
+    p.add_argument(
+        "--param",
+        action="append",
+        metavar="K=V",
+        help="override an agent parameter by name, e.g. --param state_vigilance=0.9",
+    )
+    p.add_argument("--progress", action="store_true", help="show a progress bar")
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser(
+        "play",
+        help="watch a trained agent",
+        description="Run a saved agent greedily: as text in the terminal (--render ansi) or as "
+        "an animated GIF (--render gif). With a per-run layout the first episode is reset with "
+        "the training seed, so the agent plays the minefield it learned.",
+    )
+    p.add_argument("model", metavar="MODEL.npz")
+    p.add_argument("--episodes", type=_positive_int, default=3, help="episodes (default 3)")
+    p.add_argument("--render", choices=("ansi", "gif"), default="ansi", help="default ansi")
+    p.add_argument("--out", metavar="FILE", help="write here (gif default: play.gif)")
+    p.add_argument("--env", metavar="ENV_ID", help="environment, if the model does not record it")
+    p.add_argument("--env-kwargs", action="append", metavar="KW", help="as for train")
+    p.add_argument("--seed", type=_non_negative_int, help="first reset's seed (default: training)")
+    p.add_argument("--fps", type=float, default=4.0, help="GIF frames per second (default 4)")
+    p.add_argument("--delay", type=float, default=0.0, help="seconds between text frames")
+    p.set_defaults(func=cmd_play)
+
+    p = sub.add_parser(
+        "demo",
+        help="train FL-FALCON-PolarizedQ on the minefield for a moment",
+        description="Train fl-falcon-polarizedq on Minefield-v0 for 200 trials with a progress "
+        "bar; print the success rate over the last 100 trials and the code population.",
+    )
+    p.add_argument("--trials", type=_positive_int, default=200, help="default 200")
+    p.add_argument("--seed", type=_non_negative_int, default=0)
+    p.add_argument("--agent", default="fl-falcon-polarizedq", metavar="NAME")
+    p.set_defaults(func=cmd_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the ``flfalcon`` command; returns the exit status."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # --help, --version, usage errors
+        return int(e.code or 0) if not isinstance(e.code, str) else EXIT_USAGE
+
+    from flfalcon.experiments.backends import BackendUnavailable, RunFailed
+    from flfalcon.experiments.config import ConfigError
+    from flfalcon.experiments.runner import ExperimentInterrupted
+
+    try:
+        return args.func(args)
+    except (UsageError, ConfigError, BackendUnavailable) as e:
+        print(f"flfalcon {args.command}: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except ExperimentInterrupted as e:
+        print(
+            f"\ninterrupted: {e.completed} of {e.total} runs are complete and kept; run the same "
+            "command again to resume",
+            file=sys.stderr,
+        )
+        return EXIT_INTERRUPTED
+    except RunFailed as e:
+        print(f"flfalcon {args.command}: a run failed: {e}", file=sys.stderr)
+        return EXIT_FAILED
+    except KeyboardInterrupt:
+        print("\ninterrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:  # e.g. `flfalcon agents | head`: the reader left; not an error
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,405 @@
+"""Where runs execute: in this process, in a local process pool, or as Ray tasks.
+
+One task is one (system, run): it builds the environment and the agent, trains for the
+experiment's trials and returns the run's CSV text. A task is a pure function of its fields --
+the seeds come with it (see :mod:`flfalcon.experiments.seeds`) -- so every backend gives the
+same bytes. The driver writes the files: a Ray worker on another machine needs no access to the
+output directory.
+
+Workers report progress in batches (at most about four messages a second each), never per
+trial. A backend's ``run(tasks, progress)`` yields each :class:`TaskResult` as it arrives, in
+completion order; closing the generator (or Ctrl-C) stops every worker.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import multiprocessing as mp
+import os
+import queue
+import signal
+import threading
+import time
+import traceback
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from flfalcon.experiments.storage import csv_text
+
+__all__ = [
+    "BackendUnavailable",
+    "LocalBackend",
+    "RayBackend",
+    "RunFailed",
+    "SerialBackend",
+    "Task",
+    "TaskResult",
+    "default_workers",
+    "run_task",
+]
+
+#: Seconds between two progress messages of one worker.
+PROGRESS_INTERVAL = 0.25
+
+
+class BackendUnavailable(RuntimeError):
+    """The backend cannot be used here (e.g. Ray is not installed)."""
+
+
+class RunFailed(RuntimeError):
+    """A run raised an exception, or its worker died; the message holds the worker's traceback."""
+
+
+@dataclass(frozen=True)
+class Task:
+    """One (system, run) of an experiment, with everything needed to compute its CSV."""
+
+    label: str
+    run: int
+    preset: str
+    overrides: dict[str, Any]
+    env_id: str
+    env_kwargs: dict[str, Any]
+    trials: int
+    env_seed: int
+    agent_seed: int
+    window: int = 100
+
+    @property
+    def key(self) -> tuple[str, int]:
+        return (self.label, self.run)
+
+    def __str__(self) -> str:
+        return f"{self.label} run {self.run}"
+
+
+@dataclass(frozen=True)
+class TaskResult:
+    label: str
+    run: int
+    csv: str = field(repr=False)
+    trials: int
+    seconds: float
+    final_success_rate: float
+    final_code_population: int
+
+    @property
+    def key(self) -> tuple[str, int]:
+        return (self.label, self.run)
+
+
+def default_workers() -> int:
+    """The cores this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def _make_agent(preset: str, env, seed: int, overrides: dict[str, Any]):
+    import flfalcon
+
+    make_agent = getattr(flfalcon, "make_agent", None)
+    if make_agent is None:
+        from flfalcon.agents import make_agent
+    return make_agent(preset, env, seed=seed, **overrides)
+
+
+class _Batcher:
+    """The ``learn`` callback: counts trials and hands them to ``report`` in batches."""
+
+    def __init__(self, report: Callable[[int], None] | None) -> None:
+        self.report = report
+        self.unreported = 0
+        self.last = time.monotonic()
+
+    def __call__(self, record) -> None:
+        self.unreported += 1
+        if self.report is not None and time.monotonic() - self.last >= PROGRESS_INTERVAL:
+            self.flush()
+
+    def flush(self) -> None:
+        if self.report is not None and self.unreported:
+            self.report(self.unreported)
+        self.unreported = 0
+        self.last = time.monotonic()
+
+
+def run_task(task: Task, report: Callable[[int], None] | None = None) -> TaskResult:
+    """Train one system for one run and return its CSV; ``report(n)`` hears of trials done."""
+    import gymnasium as gym
+
+    import flfalcon  # noqa: F401 - registers the environments in a fresh worker
+
+    started = time.perf_counter()
+    env = gym.make(task.env_id, **task.env_kwargs)
+    try:
+        agent = _make_agent(task.preset, env, task.agent_seed, task.overrides)
+        batcher = _Batcher(report)
+        history = agent.learn(env, task.trials, callback=batcher, seed=task.env_seed)
+        batcher.flush()
+    finally:
+        env.close()
+    if len(history) != task.trials:
+        raise RunFailed(f"{task}: learn() returned {len(history)} trials, expected {task.trials}")
+    records = list(history)
+    tail = records[-task.window :]
+    return TaskResult(
+        label=task.label,
+        run=task.run,
+        csv=csv_text(records),
+        trials=len(records),
+        seconds=time.perf_counter() - started,
+        final_success_rate=sum(r.success for r in tail) / len(tail),
+        final_code_population=int(records[-1].code_population),
+    )
+
+
+class SerialBackend:
+    """Runs every task in this process, one after the other (``--workers 1``)."""
+
+    name = "serial"
+
+    def run(self, tasks: Sequence[Task], progress: Callable[[int], None]) -> Iterator[TaskResult]:
+        for task in tasks:
+            try:
+                result = run_task(task, progress)
+            except (KeyboardInterrupt, RunFailed):
+                raise
+            except Exception as e:
+                raise RunFailed(f"{task} failed:\n{traceback.format_exc()}") from e
+            yield result
+
+
+# -- local process pool
+
+
+def _worker_main(worker_id: int, tasks, results, parent_pid: int) -> None:
+    """A pool worker: takes tasks until the sentinel; exits by itself if the driver is gone."""
+    # Ctrl-C reaches the whole process group; only the driver reacts, then stops us.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    def orphaned() -> bool:
+        return os.getppid() != parent_pid
+
+    def report(n: int) -> None:
+        if orphaned():  # the driver was killed: don't compute what nobody will write
+            os._exit(1)
+        results.put(("progress", worker_id, n))
+
+    while True:
+        try:
+            task = tasks.get(timeout=1.0)
+        except queue.Empty:
+            if orphaned():
+                return
+            continue
+        if task is None:
+            return
+        results.put(("start", worker_id, task.key))
+        try:
+            result = run_task(task, report)
+        except BaseException:
+            results.put(("error", worker_id, task.key, traceback.format_exc()))
+            return
+        results.put(("done", worker_id, result))
+
+
+@contextlib.contextmanager
+def _sigint_ignored():
+    """Children started inside inherit an ignored SIGINT, so Ctrl-C during their start-up
+    cannot print a traceback from them; the driver's own handler is restored afterwards."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+class LocalBackend:
+    """A pool of worker processes on this machine, fed from one task queue (slowest first).
+
+    [choice] The start method is ``"spawn"`` on every platform: a worker is a fresh
+    interpreter, so no lock or thread of the driver (tqdm's monitor, Ray's, the user's) is
+    copied into it, and Linux, macOS and Windows behave alike. It costs about 0.3 s per worker,
+    once per experiment. ``start_method="fork"`` or ``"forkserver"`` can be passed instead.
+    As with any spawn-based pool, a script that calls ``run_experiment`` itself must do so under
+    ``if __name__ == "__main__":`` (the ``flfalcon`` command already does).
+    """
+
+    name = "local"
+
+    def __init__(self, workers: int | None = None, start_method: str = "spawn") -> None:
+        self.workers = int(workers) if workers else default_workers()
+        if self.workers < 1:
+            raise ValueError(f"workers must be at least 1, got {workers!r}")
+        self.start_method = start_method
+
+    def run(self, tasks: Sequence[Task], progress: Callable[[int], None]) -> Iterator[TaskResult]:
+        if not tasks:
+            return
+        context = mp.get_context(self.start_method)
+        task_queue = context.Queue()
+        result_queue = context.Queue()
+        for task in tasks:
+            task_queue.put(task)
+        n = min(self.workers, len(tasks))
+        for _ in range(n):
+            task_queue.put(None)
+        workers = []
+        try:
+            with _sigint_ignored():
+                for i in range(n):
+                    p = context.Process(
+                        target=_worker_main,
+                        args=(i, task_queue, result_queue, os.getpid()),
+                        name=f"flfalcon-worker-{i}",
+                        daemon=True,
+                    )
+                    p.start()
+                    workers.append(p)
+            running: dict[int, tuple[str, int]] = {}
+            remaining = {t.key for t in tasks}
+            labels = {t.key: str(t) for t in tasks}
+            while remaining:
+                try:
+                    message = result_queue.get(timeout=0.5)
+                except queue.Empty:
+                    for i, p in enumerate(workers):
+                        if not p.is_alive() and i in running:
+                            raise RunFailed(
+                                f"the worker running {labels[running[i]]} died "
+                                f"(exit code {p.exitcode})"
+                            ) from None
+                    if not any(p.is_alive() for p in workers):
+                        raise RunFailed("every worker exited with runs left to do") from None
+                    continue
+                kind, worker = message[0], message[1]
+                if kind == "progress":
+                    progress(message[2])
+                elif kind == "start":
+                    running[worker] = message[2]
+                elif kind == "error":
+                    raise RunFailed(f"{labels[message[2]]} failed:\n{message[3]}")
+                elif kind == "done":
+                    result = message[2]
+                    running.pop(worker, None)
+                    remaining.discard(result.key)
+                    yield result
+        finally:
+            for p in workers:
+                if p.is_alive():
+                    p.terminate()
+            for p in workers:
+                p.join(timeout=5)
+            for q in (task_queue, result_queue):
+                q.cancel_join_thread()
+                q.close()
+
+
+# -- Ray
+
+
+def _import_ray():
+    try:
+        import ray
+    except ImportError:
+        raise BackendUnavailable(
+            "the ray backend needs Ray, which is not installed: install flfalcon[ray] "
+            "(pip install 'flfalcon[ray]')"
+        ) from None
+    return ray
+
+
+class _ProgressCounter:
+    """A Ray actor that sums the trials the tasks report; the driver takes the sum."""
+
+    def __init__(self) -> None:
+        self.count = 0
+
+    def add(self, n: int) -> None:
+        self.count += n
+
+    def take(self) -> int:
+        n, self.count = self.count, 0
+        return n
+
+
+def _ray_task(task: Task, counter) -> TaskResult:
+    return run_task(task, lambda n: counter.add.remote(n))
+
+
+class RayBackend:
+    """Ray tasks, one per (system, run), each asking one CPU.
+
+    With no ``address`` it starts a local Ray instance (``num_cpus=workers``, no dashboard) and
+    shuts it down at the end; with one (e.g. ``"auto"`` or ``"ray://host:10001"``) it joins that
+    cluster, whose nodes need flfalcon installed. If Ray is already initialised in this process
+    it is used as it is and left running. ``workers`` also caps the tasks in flight.
+    """
+
+    name = "ray"
+
+    def __init__(self, address: str | None = None, workers: int | None = None) -> None:
+        self.address = address
+        self.workers = int(workers) if workers else None
+        if self.workers is not None and self.workers < 1:
+            raise ValueError(f"workers must be at least 1, got {workers!r}")
+        _import_ray()
+
+    def _init(self, ray) -> bool:
+        if ray.is_initialized():
+            return False
+        if self.address:
+            try:
+                ray.init(address=self.address, logging_level=logging.WARNING)
+            except (ConnectionError, RuntimeError, ValueError) as e:
+                raise BackendUnavailable(
+                    f"cannot join the Ray cluster at {self.address}: {e}"
+                ) from e
+        else:
+            ray.init(
+                num_cpus=self.workers or default_workers(),
+                include_dashboard=False,
+                logging_level=logging.WARNING,
+                log_to_driver=False,
+            )
+        return True
+
+    def run(self, tasks: Sequence[Task], progress: Callable[[int], None]) -> Iterator[TaskResult]:
+        if not tasks:
+            return
+        ray = _import_ray()
+        started = self._init(ray)
+        refs: dict[Any, Task] = {}
+        try:
+            remote_task = ray.remote(num_cpus=1, max_retries=0)(_ray_task)
+            counter = ray.remote(num_cpus=0)(_ProgressCounter).remote()
+            todo = list(tasks)
+            limit = self.workers or len(todo)
+            while todo or refs:
+                while todo and len(refs) < limit:
+                    task = todo.pop(0)
+                    refs[remote_task.remote(task, counter)] = task
+                ready, _ = ray.wait(list(refs), num_returns=1, timeout=0.5)
+                done_trials = ray.get(counter.take.remote())
+                if done_trials:
+                    progress(done_trials)
+                for ref in ready:
+                    task = refs.pop(ref)
+                    try:
+                        result = ray.get(ref)
+                    except Exception as e:
+                        raise RunFailed(f"{task} failed on Ray:\n{e}") from e
+                    yield result
+        finally:
+            for ref in refs:
+                with contextlib.suppress(Exception):
+                    ray.cancel(ref, force=True)
+            if started:
+                ray.shutdown()

@@ -1,0 +1,527 @@
+"""An experiment grid as a TOML file: the environment, the systems, the protocol, the figures.
+
+``flfalcon reproduce minefield`` is nothing more than the shipped file
+``flfalcon/experiments/presets/minefield.toml``; ``flfalcon run FILE.toml`` runs a file of the
+user's own. The schema, with the shipped defaults::
+
+    name = "minefield"                      # default output directory: results/<name>
+    description = "..."
+
+    [environment]
+    id = "flfalcon/Minefield-v0"
+    kwargs = { layout = "per_run" }         # keyword arguments of gymnasium.make
+
+    [protocol]
+    runs = 20
+    trials = 2000
+    window = 100                            # moving window of every curve and summary rate
+    seed = 2015                             # experiment seed; every run's seeds derive from it
+
+    [systems.fl-falcon-polarizedq]          # the label: a file/directory name of the user's
+    preset = "fl-falcon-polarizedq"         # default: the label
+    name = "FL-FALCON-PolarizedQ"           # legend name; default: the preset's paper name
+    overrides = { }                         # make_agent keyword arguments, by readable name
+
+    [[figures]]
+    name = "fig3_success_rate"              # figures/<name>.png
+    metric = "success"                      # a column of the run CSVs
+    ylabel = "Success rate (%)"
+    percent = true                          # plot 100 x the value
+    title = "..."
+    band = "std"                            # shaded band: "std" (+-1 std) or "ci95"
+
+    [summary]
+    checkpoints = [100, 500, 1000, 2000]    # windowed success rate at these trials
+    thresholds = [0.90, 0.95, 1.00]         # first trial whose window reaches these rates
+    bootstrap_resamples = 10000
+
+    [quick]                                 # what --quick changes
+    runs = 2
+    trials = 300
+
+Unknown keys are refused, so a typo never silently falls back to a default.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import math
+import re
+import sys
+from dataclasses import asdict, dataclass, field, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - exercised on Python 3.10 only
+    import tomli as tomllib
+
+__all__ = [
+    "ConfigError",
+    "Experiment",
+    "FigureSpec",
+    "SummarySpec",
+    "SystemSpec",
+    "available_experiments",
+    "config_differences",
+    "experiment_file",
+    "load_experiment",
+    "parse_experiment",
+    "paper_name",
+]
+
+#: Columns of a run CSV that a figure may plot (the numeric fields of ``TrialRecord``).
+PLOTTABLE_METRICS = (
+    "success",
+    "steps",
+    "episode_return",
+    "code_population",
+    "exploitation_rate",
+    "epsilon",
+    "reward_vigilance",
+)
+BANDS = ("std", "ci95")
+_LABEL = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+
+#: The paper's figure names, used when ``flfalcon.agents`` does not provide them.
+_PAPER_NAMES = {
+    "td-falcon": "TD-FALCON",
+    "td-falcon-rva": "TD-FALCON-Reward-Vigilance-Adaptation",
+    "fl-falcon-polarizedq": "FL-FALCON-PolarizedQ",
+    "fl-falcon-estq": "FL-FALCON-estQ",
+    "fl-falcon-certaintyq": "FL-FALCON-CertaintyQ",
+    "td-falcon-qpolar-estq-bilearn": "TD-FALCON-QPolar-estQ-BiLearn",
+    "td-falcon-qpolar-estq-bireward": "TD-FALCON-QPolar-estQ-BiReward",
+    "q-learning": "Q-learning",
+    "monte-carlo": "Monte-Carlo-Simulation",
+}
+
+
+class ConfigError(ValueError):
+    """An experiment file or a command-line override that cannot be used; the message says why."""
+
+
+def paper_name(preset: str) -> str:
+    """The name a preset has in the paper's figures, e.g. ``"FL-FALCON-PolarizedQ"``."""
+    try:
+        from flfalcon.agents.presets import paper_name as agents_paper_name
+
+        return agents_paper_name(preset)
+    except (ImportError, ValueError):
+        return _PAPER_NAMES.get(preset, preset)
+
+
+@dataclass(frozen=True)
+class SystemSpec:
+    """One system of the grid: a preset plus overrides, under a label of the user's."""
+
+    label: str
+    preset: str
+    name: str
+    overrides: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class FigureSpec:
+    """One figure: the moving-window mean of ``metric`` over runs, one line per system."""
+
+    name: str
+    metric: str
+    ylabel: str
+    title: str = ""
+    percent: bool = False
+    band: str = "std"
+
+
+@dataclass(frozen=True)
+class SummarySpec:
+    checkpoints: tuple[int, ...] = (100, 500, 1000, 2000)
+    thresholds: tuple[float, ...] = (0.90, 0.95, 1.00)
+    bootstrap_resamples: int = 10_000
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """A fully resolved experiment: what ``run_experiment`` runs and the manifest records."""
+
+    name: str
+    env_id: str
+    env_kwargs: dict[str, Any]
+    systems: tuple[SystemSpec, ...]
+    runs: int
+    trials: int
+    window: int
+    seed: int
+    figures: tuple[FigureSpec, ...] = ()
+    summary: SummarySpec = SummarySpec()
+    description: str = ""
+    quick: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        return tuple(s.label for s in self.systems)
+
+    def system(self, label: str) -> SystemSpec:
+        for s in self.systems:
+            if s.label == label:
+                return s
+        raise KeyError(label)
+
+    def with_changes(
+        self,
+        runs: int | None = None,
+        trials: int | None = None,
+        seed: int | None = None,
+        systems: list[str] | None = None,
+        quick: bool = False,
+    ) -> Experiment:
+        """This experiment with command-line changes: ``--quick`` first, then explicit values."""
+        exp = self
+        if quick:
+            exp = replace(
+                exp,
+                runs=int(exp.quick.get("runs", exp.runs)),
+                trials=int(exp.quick.get("trials", exp.trials)),
+            )
+        if runs is not None:
+            exp = replace(exp, runs=_positive_int("--runs", runs))
+        if trials is not None:
+            exp = replace(exp, trials=_positive_int("--trials", trials))
+        if seed is not None:
+            exp = replace(exp, seed=_seed("--seed", seed))
+        if systems is not None:
+            unknown = [s for s in systems if s not in exp.labels]
+            if unknown:
+                raise ConfigError(
+                    f"unknown system {', '.join(map(repr, unknown))} in --agents; "
+                    f"this experiment has {', '.join(exp.labels)}"
+                )
+            if not systems:
+                raise ConfigError("--agents names no system")
+            chosen = dict.fromkeys(systems)  # keep the user's order, drop repeats
+            exp = replace(exp, systems=tuple(exp.system(s) for s in chosen))
+        return exp
+
+    def fingerprint(self, label: str) -> str:
+        """Hash of everything that determines a run's CSV of system ``label``."""
+        s = self.system(label)
+        defining = {
+            "env_id": self.env_id,
+            "env_kwargs": self.env_kwargs,
+            "preset": s.preset,
+            "overrides": s.overrides,
+            "trials": self.trials,
+            "seed": self.seed,
+        }
+        text = json.dumps(defining, sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    def to_dict(self) -> dict[str, Any]:
+        """The experiment as TOML-shaped plain data (what the manifest stores)."""
+        return {
+            "name": self.name,
+            "description": self.description,
+            "environment": {"id": self.env_id, "kwargs": copy.deepcopy(self.env_kwargs)},
+            "protocol": {
+                "runs": self.runs,
+                "trials": self.trials,
+                "window": self.window,
+                "seed": self.seed,
+            },
+            "systems": {
+                s.label: {
+                    "preset": s.preset,
+                    "name": s.name,
+                    "overrides": copy.deepcopy(s.overrides),
+                }
+                for s in self.systems
+            },
+            "figures": [asdict(f) for f in self.figures],
+            "summary": {
+                "checkpoints": list(self.summary.checkpoints),
+                "thresholds": list(self.summary.thresholds),
+                "bootstrap_resamples": self.summary.bootstrap_resamples,
+            },
+            "quick": dict(self.quick),
+        }
+
+
+# -- parsing
+
+
+def _where(path: str, key: str) -> str:
+    return f"{path}.{key}" if path else key
+
+
+def _check_keys(table: Any, allowed: set[str], path: str, required: set[str] = frozenset()):
+    if not isinstance(table, dict):
+        raise ConfigError(f"{path or 'the file'} must be a table, got {type(table).__name__}")
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        raise ConfigError(
+            f"unknown key {', '.join(_where(path, k) for k in unknown)}; "
+            f"expected {', '.join(sorted(allowed))}"
+        )
+    missing = sorted(required - set(table))
+    if missing:
+        raise ConfigError(f"missing key {', '.join(_where(path, k) for k in missing)}")
+
+
+def _positive_int(where: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ConfigError(f"{where} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+def _seed(where: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise ConfigError(f"{where} must be a non-negative integer, got {value!r}")
+    return int(value)
+
+
+def _string(where: str, value: Any) -> str:
+    if not isinstance(value, str):
+        raise ConfigError(f"{where} must be a string, got {value!r}")
+    return value
+
+
+def _system(label: str, table: Any) -> SystemSpec:
+    where = f"systems.{label}"
+    if not _LABEL.match(label):
+        raise ConfigError(
+            f"system label {label!r} must start with a letter or digit and hold only letters, "
+            "digits, '.', '_' and '-' (it names a directory)"
+        )
+    _check_keys(table, {"preset", "name", "overrides"}, where)
+    preset = _string(f"{where}.preset", table.get("preset", label))
+    name = _string(f"{where}.name", table.get("name", paper_name(preset)))
+    overrides = table.get("overrides", {})
+    if not isinstance(overrides, dict):
+        raise ConfigError(f"{where}.overrides must be a table, got {overrides!r}")
+    return SystemSpec(label=label, preset=preset, name=name, overrides=dict(overrides))
+
+
+def _figure(i: int, table: Any) -> FigureSpec:
+    where = f"figures[{i}]"
+    _check_keys(
+        table,
+        {"name", "metric", "ylabel", "title", "percent", "band"},
+        where,
+        required={"name", "metric"},
+    )
+    name = _string(f"{where}.name", table["name"])
+    if not _LABEL.match(name):
+        raise ConfigError(f"{where}.name {name!r} must be a plain file name")
+    metric = _string(f"{where}.metric", table["metric"])
+    if metric not in PLOTTABLE_METRICS:
+        raise ConfigError(
+            f"{where}.metric must be one of {', '.join(PLOTTABLE_METRICS)}, got {metric!r}"
+        )
+    band = _string(f"{where}.band", table.get("band", "std"))
+    if band not in BANDS:
+        raise ConfigError(f"{where}.band must be one of {', '.join(BANDS)}, got {band!r}")
+    percent = table.get("percent", False)
+    if not isinstance(percent, bool):
+        raise ConfigError(f"{where}.percent must be true or false, got {percent!r}")
+    return FigureSpec(
+        name=name,
+        metric=metric,
+        ylabel=_string(f"{where}.ylabel", table.get("ylabel", metric)),
+        title=_string(f"{where}.title", table.get("title", "")),
+        percent=percent,
+        band=band,
+    )
+
+
+def _summary(table: Any) -> SummarySpec:
+    _check_keys(table, {"checkpoints", "thresholds", "bootstrap_resamples"}, "summary")
+    default = SummarySpec()
+    checkpoints = table.get("checkpoints", list(default.checkpoints))
+    thresholds = table.get("thresholds", list(default.thresholds))
+    if not isinstance(checkpoints, list):
+        raise ConfigError(f"summary.checkpoints must be a list, got {checkpoints!r}")
+    if not isinstance(thresholds, list):
+        raise ConfigError(f"summary.thresholds must be a list, got {thresholds!r}")
+    cps = tuple(_positive_int("summary.checkpoints", c) for c in checkpoints)
+    ths = []
+    for t in thresholds:
+        if isinstance(t, bool) or not isinstance(t, (int, float)) or not 0 < t <= 1:
+            raise ConfigError(f"summary.thresholds must hold rates in (0, 1], got {t!r}")
+        ths.append(float(t))
+    resamples = _positive_int(
+        "summary.bootstrap_resamples",
+        table.get("bootstrap_resamples", default.bootstrap_resamples),
+    )
+    return SummarySpec(
+        checkpoints=tuple(sorted(set(cps))),
+        thresholds=tuple(sorted(set(ths))),
+        bootstrap_resamples=resamples,
+    )
+
+
+def parse_experiment(data: dict[str, Any], default_name: str = "experiment") -> Experiment:
+    """Validate TOML-shaped data into an :class:`Experiment` (raises :class:`ConfigError`)."""
+    _check_keys(
+        data,
+        {
+            "name",
+            "description",
+            "environment",
+            "protocol",
+            "systems",
+            "figures",
+            "summary",
+            "quick",
+        },
+        "",
+        required={"environment", "protocol", "systems"},
+    )
+    name = _string("name", data.get("name", default_name))
+    if not _LABEL.match(name):
+        raise ConfigError(f"name {name!r} must be a plain file name (it names a directory)")
+
+    env = data["environment"]
+    _check_keys(env, {"id", "kwargs"}, "environment", required={"id"})
+    env_id = _string("environment.id", env["id"])
+    env_kwargs = env.get("kwargs", {})
+    if not isinstance(env_kwargs, dict):
+        raise ConfigError(f"environment.kwargs must be a table, got {env_kwargs!r}")
+    if "render_mode" in env_kwargs:
+        raise ConfigError("environment.kwargs.render_mode: experiments run without rendering")
+
+    protocol = data["protocol"]
+    _check_keys(
+        protocol, {"runs", "trials", "window", "seed"}, "protocol", required={"runs", "trials"}
+    )
+    runs = _positive_int("protocol.runs", protocol["runs"])
+    trials = _positive_int("protocol.trials", protocol["trials"])
+    window = _positive_int("protocol.window", protocol.get("window", 100))
+    seed = _seed("protocol.seed", protocol.get("seed", 0))
+
+    systems_table = data["systems"]
+    if not isinstance(systems_table, dict) or not systems_table:
+        raise ConfigError("systems must hold at least one [systems.<label>] table")
+    systems = tuple(_system(label, table) for label, table in systems_table.items())
+
+    figures_list = data.get("figures", [])
+    if not isinstance(figures_list, list):
+        raise ConfigError("figures must be an array of tables ([[figures]])")
+    figures = tuple(_figure(i, f) for i, f in enumerate(figures_list))
+    if len({f.name for f in figures}) != len(figures):
+        raise ConfigError("figures: two figures have the same name")
+
+    quick = data.get("quick", {})
+    _check_keys(quick, {"runs", "trials"}, "quick")
+    quick = {k: _positive_int(f"quick.{k}", v) for k, v in quick.items()}
+
+    return Experiment(
+        name=name,
+        description=_string("description", data.get("description", "")),
+        env_id=env_id,
+        env_kwargs=dict(env_kwargs),
+        systems=systems,
+        runs=runs,
+        trials=trials,
+        window=window,
+        seed=seed,
+        figures=figures,
+        summary=_summary(data.get("summary", {})),
+        quick=quick,
+    )
+
+
+def load_experiment(path: str | Path) -> Experiment:
+    """Read and validate an experiment file; errors name the file and what is wrong."""
+    path = Path(path)
+    try:
+        with path.open("rb") as f:
+            data = tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError(f"no experiment file {str(path)!r}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{path}: not valid TOML: {e}") from None
+    except OSError as e:
+        raise ConfigError(f"{path}: cannot read: {e.strerror}") from None
+    try:
+        return parse_experiment(data, default_name=path.stem)
+    except ConfigError as e:
+        raise ConfigError(f"{path}: {e}") from None
+
+
+def available_experiments() -> tuple[str, ...]:
+    """Names of the shipped experiment files (``reproduce NAME``)."""
+    folder = resources.files("flfalcon.experiments") / "presets"
+    return tuple(sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml")))
+
+
+def experiment_file(name: str) -> Path:
+    """Path of the shipped experiment ``name`` (e.g. ``"minefield"``), to run or to copy."""
+    names = available_experiments()
+    if name not in names:
+        raise ConfigError(f"unknown experiment {name!r}; shipped: {', '.join(names)}")
+    return Path(str(resources.files("flfalcon.experiments") / "presets" / f"{name}.toml"))
+
+
+# -- comparing an experiment against a manifest
+
+#: Parts of an experiment that only change how results are shown, never the run CSVs.
+_PRESENTATION = ("name", "description", "figures", "summary", "quick", "window")
+
+
+def _result_defining(d: dict[str, Any]) -> dict[str, Any]:
+    systems = {
+        label: {"preset": s.get("preset"), "overrides": s.get("overrides", {})}
+        for label, s in d.get("systems", {}).items()
+    }
+    protocol = {k: v for k, v in d.get("protocol", {}).items() if k != "window"}
+    return {"environment": d.get("environment"), "protocol": protocol, "systems": systems}
+
+
+def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
+    # An empty table flattens to nothing, so ``overrides = {}`` equals no overrides at all.
+    if isinstance(d, dict):
+        out = {}
+        for k, v in d.items():
+            out.update(_flatten(v, f"{prefix}.{k}" if prefix else str(k)))
+        return out
+    return {prefix: d}
+
+
+def _show(v: Any) -> str:
+    if v is _MISSING:
+        return "(absent)"
+    if isinstance(v, float) and math.isnan(v):
+        return "nan"
+    return json.dumps(v)
+
+
+_MISSING = object()
+
+
+def config_differences(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
+    """What changed between two ``Experiment.to_dict()`` results, in the parts that define results.
+
+    Each entry reads ``"protocol.trials: 2000 -> 300"``. Systems added or removed, and changed
+    environment arguments, presets, overrides, runs, trials or seed all count; the figures, the
+    summary settings, the window and the names do not, as they only change how results are shown.
+    """
+    a, b = _flatten(_result_defining(old)), _flatten(_result_defining(new))
+    changes = []
+    old_systems = set(old.get("systems", {}))
+    new_systems = set(new.get("systems", {}))
+    for label in [s for s in new.get("systems", {}) if s not in old_systems]:
+        changes.append(f"system added: {label}")
+    for label in [s for s in old.get("systems", {}) if s not in new_systems]:
+        changes.append(f"system removed: {label}")
+    for key in sorted(set(a) | set(b)):
+        head = key.split(".")
+        if head[0] == "systems" and (head[1] not in old_systems or head[1] not in new_systems):
+            continue
+        va, vb = a.get(key, _MISSING), b.get(key, _MISSING)
+        if va != vb:
+            changes.append(f"{key}: {_show(va)} -> {_show(vb)}")
+    return changes

@@ -1,0 +1,110 @@
+"""The experiment's figures (e.g. the paper's Fig. 3 and Fig. 4), drawn from the run CSVs alone.
+
+Each curve is the mean over runs of the ``window``-trial moving average of one CSV column
+[paper §V: "a fixed size window of 100 training iterations ... the mean values based on the 20
+runs"]. Before trial ``window`` the moving average is the mean over the trials so far [choice].
+The shaded band is ±1 standard deviation over runs (``band = "std"``, the default [choice]) or a
+normal-approximation 95 % interval of the mean, mean ± 1.96·sd/√n (``band = "ci95"``), clipped
+to the range the runs span (so a rate's band stays in [0, 1]); the figure says which.
+
+Drawing uses matplotlib's Agg canvas directly (no pyplot), so it needs no display and leaves a
+user's own pyplot state alone.
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+
+from flfalcon.experiments.config import Experiment, FigureSpec
+from flfalcon.experiments.storage import atomic_write
+from flfalcon.experiments.summary import load_runs, moving_mean
+
+__all__ = ["plot_figure", "plot_figures"]
+
+_BAND_TEXT = {"std": "±1 std over runs", "ci95": "95 % CI of the mean (mean ± 1.96·sd/√n)"}
+
+
+def _curves(runs: list[dict[str, np.ndarray]], metric: str, window: int, band: str):
+    stack = np.stack([moving_mean(r[metric], window) for r in runs])
+    mean = stack.mean(axis=0)
+    if len(runs) < 2:
+        return mean, mean, mean
+    sd = stack.std(axis=0, ddof=1)
+    half = sd if band == "std" else 1.96 * sd / np.sqrt(len(runs))
+    # Clipped to the range the runs span, so a rate's band never leaves [0, 1].
+    lo = np.maximum(mean - half, stack.min(axis=0))
+    hi = np.minimum(mean + half, stack.max(axis=0))
+    return mean, lo, hi
+
+
+def plot_figure(
+    experiment: Experiment,
+    figure: FigureSpec,
+    runs: dict[str, list[dict[str, np.ndarray]]],
+) -> bytes:
+    """One figure as PNG bytes."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(8, 5.2), dpi=120)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    scale = 100.0 if figure.percent else 1.0
+    colors = [f"C{i % 10}" for i in range(len(experiment.systems))]
+    counts = []
+    for system, color in zip(experiment.systems, colors, strict=True):
+        data = runs.get(system.label, [])
+        if not data:
+            continue
+        counts.append(len(data))
+        x = np.arange(1, len(data[0][figure.metric]) + 1)
+        mean, lo, hi = _curves(data, figure.metric, experiment.window, figure.band)
+        ax.plot(x, mean * scale, color=color, linewidth=1.4, label=system.name)
+        ax.fill_between(x, lo * scale, hi * scale, color=color, alpha=0.15, linewidth=0)
+    ax.set_xlabel("Trial")
+    ax.set_ylabel(figure.ylabel)
+    ax.set_xlim(1, experiment.trials)
+    if figure.title:
+        ax.set_title(figure.title)
+    ax.grid(True, alpha=0.3)
+    if counts:
+        ax.legend(fontsize=8, loc="best")
+    if not counts:
+        n = "no complete runs yet"
+    elif len(set(counts)) == 1:
+        n = f"{counts[0]} run" + ("s" if counts[0] > 1 else "")
+    else:
+        n = f"{min(counts)}-{max(counts)} runs per system"
+    w = experiment.window
+    fig.text(
+        0.01,
+        0.01,
+        f"Mean over {n} of a {w}-trial moving window (before trial {w}: mean over the trials "
+        f"so far). Band: {_BAND_TEXT[figure.band]}, clipped to the runs' range.",
+        fontsize=7,
+        color="0.3",
+    )
+    fig.tight_layout(rect=(0, 0.03, 1, 1))
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", metadata={"Software": None})
+    return buffer.getvalue()
+
+
+def plot_figures(
+    out: Path,
+    experiment: Experiment,
+    runs: dict[str, list[dict[str, np.ndarray]]] | None = None,
+) -> list[Path]:
+    """Draw every figure of the experiment into ``out/figures/<name>.png``; return the paths."""
+    out = Path(out)
+    if runs is None:
+        runs = load_runs(out, experiment)
+    paths = []
+    for figure in experiment.figures:
+        path = out / "figures" / f"{figure.name}.png"
+        atomic_write(path, plot_figure(experiment, figure, runs))
+        paths.append(path)
+    return paths

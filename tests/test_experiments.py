@@ -1,0 +1,445 @@
+"""The experiment runner: seeds, storage, summary numbers, resume, refusal, backends, plots.
+
+Every experiment here is tiny (a few runs of a few dozen trials) so the file stays well under a
+minute on two cores; the Ray test starts a 2-CPU local instance and shuts it down.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flfalcon.agents.base import TRIAL_FIELDS, TrialRecord
+from flfalcon.experiments import (
+    ConfigChanged,
+    ConfigError,
+    experiment_file,
+    load_experiment,
+    parse_experiment,
+    run_experiment,
+    run_seeds,
+)
+from flfalcon.experiments.config import config_differences
+from flfalcon.experiments.plotting import plot_figures
+from flfalcon.experiments.storage import atomic_write, csv_text, read_run, run_path
+from flfalcon.experiments.summary import (
+    bootstrap_interval,
+    first_trial_reaching,
+    load_runs,
+    moving_mean,
+    summarize,
+    windowed_rate_at,
+    write_summary,
+)
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def tiny_data(trials: int = 30, runs: int = 2, systems=("fl-falcon-polarizedq", "q-learning")):
+    return {
+        "name": "tiny",
+        "environment": {"id": "flfalcon/Minefield-v0", "kwargs": {"layout": "per_run"}},
+        "protocol": {"runs": runs, "trials": trials, "window": 10, "seed": 7},
+        "systems": {s: {} for s in systems},
+        "figures": [
+            {"name": "success", "metric": "success", "ylabel": "Success (%)", "percent": True},
+            {"name": "population", "metric": "code_population", "ylabel": "Nodes"},
+        ],
+        "summary": {"checkpoints": [10, 20, 100]},
+    }
+
+
+def tiny(**kwargs):
+    return parse_experiment(tiny_data(**kwargs))
+
+
+def csv_bytes(out: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(out)): p.read_bytes() for p in sorted((out / "runs").rglob("*.csv"))}
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> Path:
+    """The tiny experiment with a 2-worker local pool: what the other backends must match."""
+    out = tmp_path_factory.mktemp("reference")
+    report = run_experiment(tiny(), out, workers=2, progress=False, log=lambda m: None)
+    assert report.completed == 4 and report.skipped == 0
+    return out
+
+
+# -- seeds
+
+
+def test_run_seeds_depend_only_on_seed_and_run():
+    assert run_seeds(7, 1) == run_seeds(7, 1)
+    seeds = {run_seeds(7, k).env_seed for k in range(1, 21)}
+    assert len(seeds) == 20
+    assert run_seeds(7, 1) != run_seeds(8, 1)
+    assert run_seeds(7, 1).env_seed != run_seeds(7, 1).agent_seed
+    with pytest.raises(ValueError):
+        run_seeds(7, 0)
+
+
+def test_manifest_records_seeds_and_status(reference):
+    import json
+
+    manifest = json.loads((reference / "manifest.json").read_text())
+    assert manifest["status"] == "complete"
+    assert manifest["seeds"]["runs"]["2"] == vars(run_seeds(7, 2))
+    assert manifest["versions"]["flfalcon"]
+    runs = manifest["systems"]["q-learning"]["runs"]
+    assert runs["1"]["status"] == "complete" and runs["1"]["file"] == "runs/q-learning/run-1.csv"
+    assert manifest["experiment"]["protocol"] == {"runs": 2, "trials": 30, "window": 10, "seed": 7}
+
+
+# -- storage
+
+
+def record(trial, success, population=5, vigilance=0.1):
+    return TrialRecord(
+        trial=trial,
+        outcome="success" if success else "mine",
+        success=success,
+        steps=3,
+        episode_return=0.1 + 0.2,
+        code_population=population,
+        exploitation_rate=1 / 3,
+        epsilon=0.5,
+        reward_vigilance=vigilance,
+    )
+
+
+def test_csv_is_exact_and_reads_back(tmp_path):
+    records = [record(1, True), record(2, False, vigilance=math.nan)]
+    text = csv_text(records)
+    assert text.splitlines()[0] == ",".join(TRIAL_FIELDS)
+    assert text.splitlines()[1] == "1,success,1,3,0.30000000000000004,5,0.3333333333333333,0.5,0.1"
+    assert text.splitlines()[2].endswith(",nan")
+    path = tmp_path / "run-1.csv"
+    atomic_write(path, text)
+    assert [p.name for p in tmp_path.iterdir()] == ["run-1.csv"]  # no temp file left
+    columns = read_run(path)
+    assert columns["success"].tolist() == [True, False]
+    assert columns["episode_return"][0] == 0.1 + 0.2
+    assert math.isnan(columns["reward_vigilance"][1])
+
+
+# -- summary numbers on hand-made runs
+
+
+def write_hand_made_runs(out: Path, experiment, successes: dict[str, list[list[bool]]]):
+    for label, runs in successes.items():
+        for k, run in enumerate(runs, start=1):
+            records = [record(t, s, population=t) for t, s in enumerate(run, start=1)]
+            atomic_write(run_path(out, label, k), csv_text(records))
+
+
+def test_windowed_rates_and_first_trials():
+    success = np.array([True] * 5 + [False] * 5 + [True] * 10)
+    # Before a full window: the mean so far.
+    assert windowed_rate_at(success, 3, 10) == 1.0
+    assert windowed_rate_at(success, 10, 10) == 0.5
+    assert windowed_rate_at(success, 15, 10) == 0.5
+    assert windowed_rate_at(success, 21, 10) != windowed_rate_at(success, 21, 10)  # NaN
+    assert np.allclose(moving_mean(success, 10)[[0, 9, 19]], [1.0, 0.5, 1.0])
+    # Trial 1 alone is 100 %, but only full windows count: the first full 100 % is trial 20.
+    assert first_trial_reaching(success, 1.0, 10) == 20
+    assert first_trial_reaching(success, 0.9, 10) == 19
+    assert first_trial_reaching(success[:15], 1.0, 10) is None
+    assert first_trial_reaching(np.ones(5, bool), 1.0, 10) is None
+
+
+def test_bootstrap_interval_is_seeded_and_ordered():
+    values = [0.2, 0.5, 0.9, 0.4, 0.7]
+    lo, hi = bootstrap_interval(values, 2000, seed=3)
+    assert lo < np.mean(values) < hi
+    assert min(values) <= lo and hi <= max(values)
+    assert (lo, hi) == bootstrap_interval(values, 2000, seed=3)
+    assert bootstrap_interval([0.4], 2000, seed=3) == (0.4, 0.4)
+
+
+def test_summary_on_hand_made_runs(tmp_path):
+    data = tiny_data(trials=150, runs=3, systems=("a", "b"))
+    data["protocol"]["window"] = 100
+    data["systems"] = {"a": {"preset": "td-falcon", "name": "A"}, "b": {"preset": "q-learning"}}
+    data["summary"] = {"checkpoints": [100, 500], "thresholds": [0.9, 1.0]}
+    experiment = parse_experiment(data)
+    # System a: run k fails its first 10*k trials, then always succeeds.
+    a = [[t > 10 * k for t in range(1, 151)] for k in (1, 2, 3)]
+    # System b: alternates; 50 % everywhere, never 90 %.
+    b = [[t % 2 == 0 for t in range(1, 151)] for _ in range(3)]
+    write_hand_made_runs(tmp_path, experiment, {"a": a, "b": b})
+    runs = load_runs(tmp_path, experiment)
+    rows = {(r.system, r.metric, r.at): r for r in summarize(experiment, runs)}
+
+    # Checkpoint 500 lies beyond the 150 trials: left out; the last trial is added.
+    assert ("a", "success_rate", "500") not in rows
+    assert ("a", "success_rate", "150") in rows
+    at100 = rows[("a", "success_rate", "100")].stat
+    assert at100.mean == pytest.approx(0.8)  # runs at 0.9, 0.8, 0.7
+    assert at100.std == pytest.approx(0.1)
+    assert 0.7 - 1e-9 <= at100.ci_low < at100.mean < at100.ci_high <= 0.9 + 1e-9
+    # 100 %: the first full window of successes ends 100 trials after the last failure.
+    first = rows[("a", "first_trial_reaching", "1")].stat
+    assert (first.n, first.mean) == (3, pytest.approx((110 + 120 + 130) / 3))
+    assert 110 - 1e-9 <= first.ci_low < first.mean < first.ci_high <= 130 + 1e-9
+    # 90 %: at most 10 failures in the window: trials 100, 110, 120.
+    assert rows[("a", "first_trial_reaching", "0.9")].stat.mean == pytest.approx(110)
+    assert rows[("b", "first_trial_reaching", "0.9")].stat.n == 0
+    assert rows[("a", "final_code_population", "150")].stat.mean == 150
+    assert rows[("b", "success_rate", "100")].stat.mean == 0.5
+
+    csv_path, md_path = write_summary(tmp_path, experiment)
+    text = csv_path.read_text()
+    assert "b,Q-learning,first_trial_reaching,0.9,3,0,never,never,never,never" in text
+    assert "| A |" in md_path.read_text() and "never" in md_path.read_text()
+
+
+# -- configuration
+
+
+def test_shipped_minefield_experiment():
+    exp = load_experiment(experiment_file("minefield"))
+    assert (exp.runs, exp.trials, exp.window) == (20, 2000, 100)
+    assert len(exp.systems) == 9
+    assert exp.system("td-falcon-rva").name == "TD-FALCON-Reward-Vigilance-Adaptation"
+    assert [f.name for f in exp.figures] == ["fig3_success_rate", "fig4_code_population"]
+    assert [f.metric for f in exp.figures] == ["success", "code_population"]
+    quick = exp.with_changes(quick=True)
+    assert quick.runs < exp.runs and quick.trials < exp.trials
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda d: d["protocol"].update(trails=5), "protocol.trails"),
+        (lambda d: d["protocol"].update(runs=0), "protocol.runs must be a positive integer"),
+        (lambda d: d["figures"][0].update(metric="speed"), "figures[0].metric"),
+        (lambda d: d["systems"].update({"bad label": {}}), "system label"),
+        (lambda d: d.pop("environment"), "missing key environment"),
+    ],
+)
+def test_bad_configuration_is_refused(change, message):
+    data = tiny_data()
+    change(data)
+    with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        parse_experiment(data)
+
+
+def test_config_differences_name_each_change():
+    old = tiny().to_dict()
+    new_data = tiny_data(trials=40)
+    new_data["systems"]["fl-falcon-polarizedq"] = {"overrides": {"state_vigilance": 0.9}}
+    new_data["systems"].pop("q-learning")
+    new_data["systems"]["td-falcon"] = {}
+    new_data["protocol"]["window"] = 20  # only presentation: not a change
+    changes = config_differences(old, parse_experiment(new_data).to_dict())
+    assert "protocol.trials: 30 -> 40" in changes
+    assert "system added: td-falcon" in changes
+    assert "system removed: q-learning" in changes
+    assert "systems.fl-falcon-polarizedq.overrides.state_vigilance: (absent) -> 0.9" in changes
+    assert not any("window" in c for c in changes)
+
+
+def test_unknown_override_fails_before_running(tmp_path):
+    data = tiny_data()
+    data["systems"]["q-learning"] = {"overrides": {"no_such_parameter": 1}}
+    with pytest.raises(ConfigError, match="systems.q-learning"):
+        run_experiment(parse_experiment(data), tmp_path / "x", workers=1, progress=False)
+    assert not (tmp_path / "x").exists()
+
+
+# -- determinism across backends
+
+
+def test_one_worker_gives_the_same_bytes_as_two(reference, tmp_path):
+    run_experiment(tiny(), tmp_path, workers=1, progress=False, log=lambda m: None)
+    assert csv_bytes(tmp_path) == csv_bytes(reference)
+    assert len(csv_bytes(tmp_path)) == 4
+    for name in ("summary.csv", "summary.md"):
+        assert (tmp_path / name).read_bytes() == (reference / name).read_bytes()
+
+
+def test_every_system_sees_the_same_layout_in_run_k(reference):
+    # Common random numbers: run k of every system gets the same seeds; runs differ.
+    from flfalcon.experiments.runner import _tasks
+
+    tasks = _tasks(tiny(), [(s, k) for s in ("fl-falcon-polarizedq", "q-learning") for k in (1, 2)])
+    seeds = {(t.label, t.run): (t.env_seed, t.agent_seed) for t in tasks}
+    assert seeds[("fl-falcon-polarizedq", 1)] == seeds[("q-learning", 1)]
+    assert seeds[("q-learning", 1)] != seeds[("q-learning", 2)]
+    assert tasks[0].label == "fl-falcon-polarizedq"  # the slow system is scheduled first
+    a = read_run(reference / "runs" / "q-learning" / "run-1.csv")
+    b = read_run(reference / "runs" / "q-learning" / "run-2.csv")
+    assert not np.array_equal(a["steps"], b["steps"])
+
+
+def test_ray_gives_the_same_bytes_as_the_local_pool(reference, tmp_path):
+    ray = pytest.importorskip("ray", reason="Ray is not installed (pip install 'flfalcon[ray]')")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="error")
+    try:
+        run_experiment(tiny(), tmp_path, backend="ray", progress=False, log=lambda m: None)
+    finally:
+        ray.shutdown()
+    assert csv_bytes(tmp_path) == csv_bytes(reference)
+    assert (tmp_path / "summary.csv").read_bytes() == (reference / "summary.csv").read_bytes()
+
+
+# -- resume, refusal, force
+
+
+def test_rerun_skips_complete_runs(reference, tmp_path):
+    import shutil
+
+    shutil.copytree(reference, tmp_path, dirs_exist_ok=True)
+    (tmp_path / "runs" / "q-learning" / "run-2.csv").unlink()
+    before = csv_bytes(tmp_path)
+    report = run_experiment(tiny(), tmp_path, workers=1, progress=False, log=lambda m: None)
+    assert (report.skipped, report.completed) == (3, 1)
+    after = csv_bytes(tmp_path)
+    assert all(after[k] == v for k, v in before.items())
+    assert after == csv_bytes(reference)
+
+
+def test_changed_configuration_is_refused_without_force(reference, tmp_path):
+    import shutil
+
+    shutil.copytree(reference, tmp_path, dirs_exist_ok=True)
+    changed = tiny_data()
+    changed["systems"]["fl-falcon-polarizedq"] = {"overrides": {"state_vigilance": 0.8}}
+    pattern = r"systems\.fl-falcon-polarizedq\.overrides\.state_vigilance: \(absent\) -> 0\.8"
+    with pytest.raises(ConfigChanged, match=pattern):
+        run_experiment(parse_experiment(changed), tmp_path, workers=1, progress=False)
+    assert csv_bytes(tmp_path) == csv_bytes(reference)  # nothing touched
+
+    # With force: the changed system's runs are set aside and rerun, the others kept.
+    report = run_experiment(
+        parse_experiment(changed),
+        tmp_path,
+        workers=1,
+        force=True,
+        progress=False,
+        log=lambda m: None,
+    )
+    assert (report.skipped, report.completed, len(report.discarded)) == (2, 2, 2)
+    assert all("discarded" in str(p) for p in report.discarded)
+    now = csv_bytes(tmp_path)
+    ref = csv_bytes(reference)
+    assert now["runs/q-learning/run-1.csv"] == ref["runs/q-learning/run-1.csv"]
+    assert now["runs/fl-falcon-polarizedq/run-1.csv"] != ref["runs/fl-falcon-polarizedq/run-1.csv"]
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "flfalcon.cli", *args]
+
+
+def test_resume_after_sigkill_gives_identical_results(tmp_path):
+    data = tiny_data(trials=80, runs=3, systems=("td-falcon", "fl-falcon-polarizedq"))
+    toml = tmp_path / "exp.toml"
+    toml.write_text(_toml(data))
+    killed, clean = tmp_path / "killed", tmp_path / "clean"
+    args = ["run", str(toml), "--workers", "2", "--no-progress"]
+    proc = subprocess.Popen(
+        _cli(*args, "--out", str(killed)), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    deadline = time.monotonic() + 60
+    complete = []
+    while time.monotonic() < deadline and proc.poll() is None:
+        complete = list((killed / "runs").rglob("run-*.csv")) if (killed / "runs").exists() else []
+        if complete:
+            break
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert 1 <= len(complete) < 6, "the kill must land after some runs and before the last"
+
+    assert subprocess.run(_cli(*args, "--out", str(killed)), capture_output=True).returncode == 0
+    run_experiment(parse_experiment(data), clean, workers=1, progress=False, log=lambda m: None)
+    assert csv_bytes(killed) == csv_bytes(clean)
+    assert len(csv_bytes(clean)) == 6
+    for name in ("summary.csv", "summary.md"):
+        assert (killed / name).read_bytes() == (clean / name).read_bytes()
+    assert not list(killed.rglob(".tmp-*"))
+
+
+def test_ctrl_c_stops_cleanly_with_exit_130(tmp_path):
+    data = tiny_data(trials=400, runs=2, systems=("td-falcon",))
+    toml = tmp_path / "exp.toml"
+    toml.write_text(_toml(data))
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        _cli("run", str(toml), "--out", str(out), "--workers", "2", "--no-progress"),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    deadline = time.monotonic() + 30
+    while not (out / "manifest.json").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(1.0)  # workers started and training
+    os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C does: the whole group
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130
+    assert "run the same command again to resume" in err
+    assert "Traceback" not in err
+    assert not list(out.rglob("*.csv"))  # nothing partial
+    assert '"status": "interrupted"' in (out / "manifest.json").read_text()
+
+
+# -- figures
+
+
+def test_plot_from_stored_runs_alone(reference, tmp_path):
+    import shutil
+
+    shutil.copytree(reference, tmp_path, dirs_exist_ok=True)
+    shutil.rmtree(tmp_path / "figures")
+    experiment = load_experiment_from(tmp_path)
+    paths = plot_figures(tmp_path, experiment)
+    assert [p.name for p in paths] == ["success.png", "population.png"]
+    for p in paths:
+        assert p.read_bytes()[:8] == PNG_MAGIC and p.stat().st_size > 10_000
+
+
+def load_experiment_from(out: Path):
+    from flfalcon.experiments import experiment_of
+
+    return experiment_of(out)
+
+
+def _toml(data: dict) -> str:
+    """Just enough TOML for these tests' experiment dicts."""
+
+    def value(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return f'"{v}"'
+        if isinstance(v, list):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        if isinstance(v, dict):
+            return "{ " + ", ".join(f"{k} = {value(x)}" for k, x in v.items()) + " }"
+        return repr(v)
+
+    lines = [f'name = "{data["name"]}"', "[environment]", f'id = "{data["environment"]["id"]}"']
+    lines.append(f"kwargs = {value(data['environment']['kwargs'])}")
+    lines.append("[protocol]")
+    lines += [f"{k} = {value(v)}" for k, v in data["protocol"].items()]
+    for label, table in data["systems"].items():
+        lines.append(f"[systems.{label}]")
+        lines += [f"{k} = {value(v)}" for k, v in table.items()]
+    for figure in data.get("figures", []):
+        lines.append("[[figures]]")
+        lines += [f"{k} = {value(v)}" for k, v in figure.items()]
+    if "summary" in data:
+        lines.append("[summary]")
+        lines += [f"{k} = {value(v)}" for k, v in data["summary"].items()]
+    return "\n".join(lines) + "\n"
