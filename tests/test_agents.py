@@ -490,3 +490,17 @@ def test_non_discrete_action_space_is_refused():
     env = gym.make("MountainCarContinuous-v0")
     with pytest.raises(ValueError, match="needs a Discrete action space, got Box"):
         make_agent("td-falcon", env)
+
+
+def test_numba_and_numpy_kernels_train_identically():
+    from flfalcon.art import kernels
+
+    if not kernels.AVAILABLE:
+        pytest.skip("numba is not installed")
+    runs = []
+    for kernel in ("numpy", "numba"):
+        env = minefield()
+        agent = make_agent("fl-falcon-polarizedq", env, seed=2, search_kernel=kernel)
+        runs.append((agent.learn(env, 60, seed=4).to_dicts(), agent.network.templates().copy()))
+    assert runs[0][0] == runs[1][0]
+    np.testing.assert_array_equal(runs[0][1], runs[1][1])

@@ -5,12 +5,20 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from flfalcon.art import UNCOMMITTED, FusionART
+from flfalcon.art import UNCOMMITTED, FusionART, kernels, norm
 
 STATE_ONLY = ("state",)
+KERNELS = ["numpy"] + (["numba"] if kernels.AVAILABLE else [])
+
+
+@pytest.fixture(params=KERNELS)
+def kernel(request):
+    """Every search test runs on both the numpy and the compiled search."""
+    return request.param
 
 
 def network(nodes, sizes=(2, 2, 2), **kwargs):
+    kwargs.setdefault("kernel", "numpy")
     """A network whose committed nodes are exactly ``nodes`` (lists of per-field templates)."""
     net = FusionART(sizes, **kwargs)
     for templates in nodes:
@@ -21,7 +29,7 @@ def network(nodes, sizes=(2, 2, 2), **kwargs):
 # ---------------------------------------------------------------- hand-built searches
 
 
-def test_match_tracking_skips_a_node_that_passes_the_original_vigilance():
+def test_match_tracking_skips_a_node_that_passes_the_original_vigilance(kernel):
     # Input state x = (0.5, 0.5), |x| = 1; choice over the state field only.
     #   A: w = (0.5, 0.455): m = 0.955, T = 1/3 · 0.955 / 1.055 = 0.30174; fails reward.
     #   B: w = (0.5, 0.452): m = 0.952, T = 1/3 · 0.952 / 1.052 = 0.30165; passes reward.
@@ -29,11 +37,12 @@ def test_match_tracking_skips_a_node_that_passes_the_original_vigilance():
     # A fails on the reward field, so ρ^1 rises to 0.956; B (0.952) now fails too, although it
     # passes the original 0.95; C resonates.
     net = network(
-        [
+        kernel=kernel,
+        nodes=[
             [(0.5, 0.455), (1, 0), (0.2, 0.8)],
             [(0.5, 0.452), (1, 0), (0.7, 0.3)],
             [(0.9, 0.48), (1, 0), (0.9, 0.1)],
-        ]
+        ],
     )
     inputs = [np.array([0.5, 0.5]), np.ones(2), np.array([1.0, 0.0])]
     choice = net.choice(inputs, STATE_ONLY)
@@ -44,24 +53,25 @@ def test_match_tracking_skips_a_node_that_passes_the_original_vigilance():
     assert result.state_vigilance == pytest.approx(0.956)
 
 
-def test_without_the_failing_node_the_lower_match_wins():
+def test_without_the_failing_node_the_lower_match_wins(kernel):
     # Same as above with A's reward passing: A resonates first, at the original vigilance.
     net = network(
-        [
+        kernel=kernel,
+        nodes=[
             [(0.5, 0.455), (1, 0), (0.6, 0.4)],
             [(0.5, 0.452), (1, 0), (0.7, 0.3)],
-        ]
+        ],
     )
     inputs = [np.array([0.5, 0.5]), np.ones(2), np.array([1.0, 0.0])]
     result = net.search(inputs, (0.95, 0.0, 0.5), STATE_ONLY)
     assert (result.node, result.state_vigilance) == (0, 0.95)
 
 
-def test_uncommitted_node_competes_with_its_own_choice_value():
+def test_uncommitted_node_competes_with_its_own_choice_value(kernel):
     # x = (1, 1): T_uncommitted = 1/3 · 2 / 2.1 = 0.31746. The node w = (1, 0.9) matches
     # m = 1.9 / 2 = 0.95 >= 0.9 but scores T = 1/3 · 1.9 / 2.0 = 0.31667 < 0.31746, so the
     # uncommitted node wins the competition before the node is ever tried.
-    net = network([[(1.0, 0.9), (1, 0), (1, 0)]])
+    net = network(kernel=kernel, nodes=[[(1.0, 0.9), (1, 0), (1, 0)]])
     inputs = [np.ones(2), np.ones(2), np.ones(2)]
     assert net.uncommitted_choice(inputs, STATE_ONLY) == pytest.approx(2 / 2.1 / 3)
     assert net.choice(inputs, STATE_ONLY)[0] == pytest.approx(1.9 / 2.0 / 3)
@@ -71,9 +81,9 @@ def test_uncommitted_node_competes_with_its_own_choice_value():
     assert net.search(inputs, (0.9, 0.0, 0.0), STATE_ONLY).node == 1
 
 
-def test_ties_go_to_the_earlier_node():
+def test_ties_go_to_the_earlier_node(kernel):
     twin = [(0.5, 0.5), (1, 0), (0.5, 0.5)]
-    net = network([twin, twin, twin])
+    net = network(kernel=kernel, nodes=[twin, twin, twin])
     result = net.search([np.array([0.5, 0.5]), np.ones(2), np.ones(2)], (0.9, 0.0, 0.0))
     assert result.node == 0
 
@@ -114,16 +124,16 @@ def test_action_readout():
     np.testing.assert_array_equal(net.readout(UNCOMMITTED, "reward"), [1.0, 1.0])
 
 
-def test_perfect_mismatch_rule_overwrites_only_when_enabled():
+def test_perfect_mismatch_rule_overwrites_only_when_enabled(kernel):
     node = [(0.3, 0.7), (1, 0), (0.9, 0.1)]
     x = [np.array([0.3, 0.7]), np.array([0.0, 1.0]), np.array([0.4, 0.6])]
     # The state matches perfectly but the action field fails vigilance 1.0. Choice over the
     # state alone, T = 1/3 · 1 / 1.1, beats the uncommitted node's 1/3 · 1 / 2.1.
     rho = (0.95, 1.0, 0.0)
-    off = network([node])
+    off = network(kernel=kernel, nodes=[node])
     assert off.search(x, rho, STATE_ONLY).node == UNCOMMITTED
     assert off.learn(x, rho, STATE_ONLY).new_node and off.n_nodes == 2
-    on = network([node], overwrite_on_perfect_mismatch=True)
+    on = network(kernel=kernel, nodes=[node], overwrite_on_perfect_mismatch=True)
     assert on.search(x, rho, STATE_ONLY).node == UNCOMMITTED
     result = on.search(x, rho, STATE_ONLY, allow_perfect_mismatch=True)
     assert result.node == 0 and result.perfect_mismatch
@@ -202,12 +212,19 @@ def search_cases(draw):
 @given(search_cases())
 def test_vectorized_search_equals_per_node_loop(case):
     nodes, inputs, vigilances, fields, allow_pm = case
-    net = network(nodes, SIZES, choice_parameters=(0.1, 0.2, 0.05), contributions=(0.5, 0.3, 0.2))
-    result = net.search(inputs, vigilances, fields, allow_perfect_mismatch=allow_pm)
     expected = loop_search(
         nodes, inputs, vigilances, fields, (0.1, 0.2, 0.05), (0.5, 0.3, 0.2), 0.001, allow_pm
     )
-    assert (result.node, result.state_vigilance) == expected
+    for kernel in KERNELS:
+        net = network(
+            nodes,
+            SIZES,
+            choice_parameters=(0.1, 0.2, 0.05),
+            contributions=(0.5, 0.3, 0.2),
+            kernel=kernel,
+        )
+        result = net.search(inputs, vigilances, fields, allow_perfect_mismatch=allow_pm)
+        assert (result.node, result.state_vigilance) == expected, kernel
     # Match tracking never lowered the vigilance, and the winner passes every vigilance.
     assert result.state_vigilance >= vigilances[0]
     if result.committed and not result.perfect_mismatch:
@@ -216,7 +233,7 @@ def test_vectorized_search_equals_per_node_loop(case):
         assert np.all(matches >= np.asarray(vigilances))
 
 
-def test_vectorized_search_equals_loop_on_thousands_of_random_networks():
+def test_vectorized_search_equals_loop_on_thousands_of_random_networks(kernel):
     # 3,000 seeded networks: coarse values (ties, perfect matches, exact boundaries) mixed with
     # continuous ones, random vigilances, choice fields and the perfect-mismatch rule.
     rng = np.random.default_rng(11)
@@ -233,7 +250,7 @@ def test_vectorized_search_equals_loop_on_thousands_of_random_networks():
         vigilances = tuple(float(v) for v in draw(3))
         fields = sorted(set(rng.choice(3, size=int(rng.integers(1, 4))).tolist()))
         allow_pm = bool(rng.random() < 0.3)
-        net = network(nodes, SIZES)
+        net = network(nodes, SIZES, kernel=kernel)
         result = net.search(inputs, vigilances, fields, allow_perfect_mismatch=allow_pm)
         expected = loop_search(
             nodes, inputs, vigilances, fields, [0.1] * 3, [1 / 3] * 3, 0.001, allow_pm
@@ -241,7 +258,7 @@ def test_vectorized_search_equals_loop_on_thousands_of_random_networks():
         assert (result.node, result.state_vigilance) == expected, trial
 
 
-def test_vectorized_search_equals_loop_on_large_networks():
+def test_vectorized_search_equals_loop_on_large_networks(kernel):
     # Hundreds of candidates exercise the chunked walk through the sorted nodes.
     rng = np.random.default_rng(7)
     sizes = (18, 5, 2)
@@ -254,7 +271,7 @@ def test_vectorized_search_equals_loop_on_large_networks():
         ]
         inputs = [base, np.ones(5), np.array([1.0, 0.0])]
         vigilances = (float(rng.uniform(0.9, 1.0)), 0.0, float(rng.uniform(0.5, 1.0)))
-        net = network(nodes, sizes)
+        net = network(nodes, sizes, kernel=kernel)
         result = net.search(inputs, vigilances)
         expected = loop_search(
             nodes, inputs, vigilances, [0, 1, 2], [0.1] * 3, [1 / 3] * 3, 0.001, False
@@ -423,3 +440,37 @@ def test_set_state_rejects_bad_arrays():
         net.set_state(np.ones((3, 5)), np.ones(3), np.zeros(3, dtype=int))
     with pytest.raises(ValueError, match=r"templates must be finite values in \[0, 1\]"):
         net.set_state(np.full((3, 6), 2.0), np.ones(3), np.zeros(3, dtype=int))
+
+
+def test_batched_search_equals_one_search_per_row(kernel):
+    # The agent's Q lookups: one shared state overlap, one action-field row per action.
+    rng = np.random.default_rng(5)
+    base = rng.random(18)
+    nodes = [
+        [np.clip(base + rng.normal(0, 0.03, 18), 0, 1), np.eye(5)[j % 5], rng.random(2)]
+        for j in range(300)
+    ]
+    net = network(nodes, (18, 5, 2), kernel=kernel)
+    for _ in range(50):
+        x = np.clip(base + rng.normal(0, 0.03, 18), 0, 1)
+        state_overlap = net.field_overlap(0, x)
+        shared = (state_overlap, net.field_rows(1), net.template_norms(2))
+        norms = (float(norm(x)), 1.0, 2.0)
+        vigilance = (float(rng.uniform(0.9, 1.0)), 0.0, 0.0)
+        nodes_found, vigilances, _ = net.search_batch(shared, norms, vigilance, (0, 1))
+        for a in range(5):
+            one = net.search([x, np.eye(5)[a], np.ones(2)], vigilance, ("state", "action"))
+            assert (nodes_found[a], vigilances[a]) == (one.node, one.state_vigilance)
+
+
+def test_kernels_agree_on_a_learning_network():
+    if len(KERNELS) < 2:
+        pytest.skip("numba is not installed")
+    rng = np.random.default_rng(9)
+    nets = [FusionART((6, 3, 2), kernel=k, learning_rule="bidirectional") for k in KERNELS]
+    for _ in range(3000):
+        x = [rng.random(6).round(1), np.eye(3)[rng.integers(3)], np.array([0.3, 0.7])]
+        rho = (float(rng.uniform(0.6, 1.0)), 1.0, float(rng.uniform(0, 1)))
+        results = [net.learn(x, rho) for net in nets]
+        assert results[0] == results[1]
+    np.testing.assert_array_equal(nets[0].templates(), nets[1].templates())

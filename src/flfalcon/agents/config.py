@@ -90,6 +90,10 @@ class FalconConfig:
     # --- environments without info["polarity"] (SPEC §2 [choice])
     first_step_polarity: int = 0
 
+    # --- implementation: "numba" (compiled), "numpy", or "auto" (numba when installed).
+    # Both give identical results; this only changes the speed.
+    search_kernel: str = "auto"
+
     def __post_init__(self) -> None:
         self.validate()
 
@@ -108,6 +112,7 @@ class FalconConfig:
             "qpolar_update": QPOLAR_UPDATE_MODES,
             "dca_choice_fields": DCA_CHOICE_FIELDS,
             "confidence_reinforcement": CONFIDENCE_REINFORCEMENT,
+            "search_kernel": ("auto", "numba", "numpy"),
         }
         for name, allowed in choices.items():
             value = getattr(self, name)

@@ -52,6 +52,7 @@ class ObservationEncoder:
         self.continuous = np.flatnonzero(~one_hot)
         self.one_hot = np.flatnonzero(one_hot)
         self.size = 2 * self.continuous.size + self.one_hot.size
+        self._order = np.concatenate((self.continuous, self.one_hot))
 
     @classmethod
     def for_env(cls, env: gym.Env) -> ObservationEncoder:
@@ -84,19 +85,29 @@ class ObservationEncoder:
                 f"observation has shape {values.shape}, the agent expects {self.shape}"
             )
         values = values.ravel()
+        # One check covers NaN too (it fails both comparisons); the message is worked out
+        # only when something is wrong.
+        if not ((values >= self.low) & (values <= self.high)).all():
+            self._raise_bad_values(values)
+        # x ≤ high implies x - low ≤ high - low in floating point, so this stays in [0, 1].
+        picked = ((values - self.low) / self.span)[self._order]
+        n = self.continuous.size
+        state = np.empty(self.size)
+        state[:n] = picked[:n]
+        np.subtract(1.0, picked[:n], out=state[n : 2 * n])
+        state[2 * n :] = picked[n:]
+        return state
+
+    def _raise_bad_values(self, values: np.ndarray) -> None:
         if not np.all(np.isfinite(values)):
             bad = np.flatnonzero(~np.isfinite(values)).tolist()
             raise ValueError(f"observation has NaN or inf at positions {bad}")
         outside = (values < self.low) | (values > self.high)
-        if outside.any():
-            i = int(np.flatnonzero(outside)[0])
-            raise ValueError(
-                f"observation value {values[i]} at position {i} is outside the space's bounds "
-                f"[{self.low[i]}, {self.high[i]}]"
-            )
-        scaled = np.clip((values - self.low) / self.span, 0.0, 1.0)
-        continuous = scaled[self.continuous]
-        return np.concatenate((continuous, 1.0 - continuous, scaled[self.one_hot]))
+        i = int(np.flatnonzero(outside)[0])
+        raise ValueError(
+            f"observation value {values[i]} at position {i} is outside the space's bounds "
+            f"[{self.low[i]}, {self.high[i]}]"
+        )
 
     def intervals(self, state_template: np.ndarray) -> list[tuple[float, float]]:
         """The observation intervals a complement-coded state template stands for.

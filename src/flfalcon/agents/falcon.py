@@ -107,6 +107,7 @@ class FalconAgent(Agent):
             confidence_decay_rate=c.confidence_decay_rate,
             pruning_confidence_threshold=c.pruning_confidence_threshold,
             pruning_age_threshold=c.pruning_age_threshold,
+            kernel=c.search_kernel,
         )
         self._epsilon = float(c.initial_epsilon)
         self._adaptive = c.reward_vigilance_adaptation != "none"
@@ -121,6 +122,7 @@ class FalconAgent(Agent):
         self._q_norms = (1.0, 2.0)
         self._dca_norms = (float(self.n_actions), 1.0)
         self._cache: dict[bytes, tuple[np.ndarray, float, np.ndarray]] = {}
+        self._one_hot = np.eye(self.n_actions)
 
     # ------------------------------------------------------------------ properties
 
@@ -169,8 +171,8 @@ class FalconAgent(Agent):
         entry = self._cache.get(key)
         if entry is None:
             x = self.encoder.encode(obs)
-            if len(self._cache) > 4:
-                self._cache.clear()
+            if len(self._cache) >= 3:  # a step needs s and s' only
+                del self._cache[next(iter(self._cache))]
             entry = (x, float(norm(x)), None)
         x, state_norm, overlap = entry
         if overlap is None or overlap.size != self.network.n_nodes:
@@ -207,6 +209,20 @@ class FalconAgent(Agent):
         )
         return self._q_of(result.node)
 
+    def _q_all(self, state_overlap: np.ndarray, state_norm: float) -> np.ndarray:
+        """Q(s, a) of every action in one batched search: the rows share the state overlap."""
+        net = self.network
+        if net.n_nodes == 0:
+            return np.full(self.n_actions, self.config.initial_q)
+        nodes, _, _ = net.search_batch(
+            (state_overlap, net.field_rows(ACTION), net.template_norms(REWARD)),
+            (state_norm, *self._q_norms),
+            (self.config.state_vigilance, 0.0, 0.0),
+            _STATE_AND_ACTION,
+        )
+        q = net.component(self._reward_row)[np.maximum(nodes, 0)]
+        return np.where(nodes == UNCOMMITTED, self.config.initial_q, q)
+
     def _q_of(self, node: int) -> float:
         if node == UNCOMMITTED:
             return self.config.initial_q
@@ -222,7 +238,7 @@ class FalconAgent(Agent):
     def q_values(self, obs) -> np.ndarray:
         """Q(s, a) of every action, as the network reads them out (PERFORM-mode lookups)."""
         _, state_norm, overlap = self._state(obs)
-        return np.array([self._q_lookup(overlap, state_norm, a) for a in range(self.n_actions)])
+        return self._q_all(overlap, state_norm)
 
     def _direct_code_access(self, obs) -> int:
         """Direct Code Access: S, A = all ones, R = (1, 0); vigilance (ρ^1, ρ^2, ρ^3).
@@ -331,8 +347,8 @@ class FalconAgent(Agent):
         else:
             mask = action_mask_of(info, self.n_actions)
             _, next_norm, next_overlap = self._state(next_obs)
-            actions = np.flatnonzero(mask) if mask.any() else range(self.n_actions)
-            next_max = max(self._q_lookup(next_overlap, next_norm, a) for a in actions)
+            next_q = self._q_all(next_overlap, next_norm)
+            next_max = float(next_q[mask].max() if mask.any() else next_q.max())
             _, state_norm, state_overlap = self._state(obs)
 
         # 2. Bounded Q-learning, (2)(3).
@@ -351,8 +367,8 @@ class FalconAgent(Agent):
                 c.qpolar_update,
             )
         elif c.q_estimate == "certainty":
-            q_all = [self._q_lookup(state_overlap, state_norm, a) for a in range(self.n_actions)]
-            confidence = certainty(np.array(q_all), action, c.certainty_temperature)
+            q_all = self._q_all(state_overlap, state_norm)
+            confidence = certainty(q_all, action, c.certainty_temperature)
             q_new = certainty_q(q_new, polarity, confidence, c.q_upper_bound)
 
         # 4. PolarizedQ: ρ^3 adapts from the estimate before this LEARN.
@@ -362,7 +378,7 @@ class FalconAgent(Agent):
         # 5. LEARN: S, one-hot A, R = (Q, 1 - Q); choice over all fields; (ρ^1, ρ^2, ρ^3).
         x, _, _ = self._state(obs)
         reward_vector = np.array([q_new, 1.0 - q_new])
-        inputs = np.concatenate((x, np.eye(1, self.n_actions, action)[0], reward_vector))
+        inputs = np.concatenate((x, self._one_hot[action], reward_vector))
         reward_overlap = np.minimum(net.component(self._reward_row), q_new)
         reward_overlap += np.minimum(net.component(self._reward_row + 1), 1.0 - q_new)
         resonance = net.learn_vector(

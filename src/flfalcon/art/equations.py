@@ -35,6 +35,12 @@ def norm(p: np.ndarray) -> np.ndarray:
     p = np.asarray(p, dtype=float)
     if p.shape[-1] == 0:
         return np.zeros(p.shape[:-1])
+    if p.ndim == 1:  # plain floats: the same additions without numpy call overhead
+        values = p.tolist()
+        total = values[0]
+        for v in values[1:]:
+            total += v
+        return np.float64(total)
     total = p[..., 0].copy()
     for i in range(1, p.shape[-1]):
         total += p[..., i]

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flfalcon.art import kernels
 from flfalcon.art.equations import (
     MATCH_TRACKING_STEP,
     bidirectional_template_learning,
@@ -107,6 +108,8 @@ class FusionART:
     pruning_confidence_threshold : c^rec, Table I: 0.65.
     pruning_age_threshold : σ^old, Table I: 50 trials.
     initial_capacity : nodes allocated up front; the arrays double when full.
+    kernel : ``"numba"`` runs the search compiled, ``"numpy"`` in numpy; ``"auto"`` takes numba
+        when it is installed. Both give identical results.
     """
 
     def __init__(
@@ -126,6 +129,7 @@ class FusionART:
         pruning_confidence_threshold: float = 0.65,
         pruning_age_threshold: int = 50,
         initial_capacity: int = 64,
+        kernel: str = "auto",
     ) -> None:
         sizes = tuple(int(s) for s in field_sizes)
         if not sizes or any(s < 1 for s in sizes):
@@ -143,6 +147,14 @@ class FusionART:
             raise ValueError(
                 f"unknown learning_rule {learning_rule!r}; expected one of {sorted(LEARNING_RULES)}"
             )
+        if kernel not in ("auto", "numba", "numpy"):
+            raise ValueError(f"unknown kernel {kernel!r}; expected 'auto', 'numba' or 'numpy'")
+        if kernel == "numba" and not kernels.AVAILABLE:
+            raise ValueError("kernel 'numba' needs numba installed (pip install numba)")
+        self.kernel = "numba" if kernel == "auto" and kernels.AVAILABLE else kernel
+        if self.kernel == "auto":
+            self.kernel = "numpy"
+        self._kernel = kernels.search_rows if self.kernel == "numba" else None
         if contributions is None:
             contributions = 1.0 / n_fields
         self.field_sizes = sizes
@@ -173,6 +185,10 @@ class FusionART:
 
         self._bounds = np.concatenate(([0], np.cumsum(sizes)))
         self._sizes_float = np.asarray(sizes, dtype=float)
+        self._size_list = [float(d) for d in sizes]
+        self._alpha_list = self.choice_parameters.tolist()
+        self._gamma_list = self.contributions.tolist()
+        self._choice_masks: dict[tuple, np.ndarray] = {}
         # One learning rate per template column, so a rule updates all fields in one call.
         self._column_rates = np.repeat(self.learning_rates, sizes)
         self._learn = LEARNING_RULES[learning_rule]
@@ -355,6 +371,8 @@ class FusionART:
         """
         start, stop = self._field_ranges[field]
         n = self._n
+        if self._kernel is not None:
+            return kernels.field_overlap(self._weights, start, stop, n, x_field)
         block = self._scratch[start:stop, :n]
         np.minimum(self._weights[start:stop, :n], x_field[:, None], out=block)
         total = block[0].copy()
@@ -374,6 +392,13 @@ class FusionART:
     def template_norms(self, field: int) -> np.ndarray:
         """Read-only |w_j^k| of one field for every committed node."""
         view = self._weight_norms[field, : self._n].view()
+        view.flags.writeable = False
+        return view
+
+    def field_rows(self, field: int) -> np.ndarray:
+        """Read-only ``(d_k, n_nodes)`` templates of one field: row i is component i of all."""
+        start, stop = self._field_ranges[field]
+        view = self._weights[start:stop, : self._n].view()
         view.flags.writeable = False
         return view
 
@@ -409,13 +434,14 @@ class FusionART:
             [self.contributions[k] for k in fields],
         )
 
-    def _uncommitted_choice(self, input_norm: np.ndarray, fields: np.ndarray) -> float:
+    def _uncommitted_choice(self, input_norm, fields) -> float:
+        # Plain floats: the same IEEE arithmetic as numpy scalars, at a fraction of the cost.
         return float(
             choice_function(
-                [input_norm[k] for k in fields],
-                [self._sizes_float[k] for k in fields],
-                [self.choice_parameters[k] for k in fields],
-                [self.contributions[k] for k in fields],
+                [float(input_norm[k]) for k in fields],
+                [self._size_list[k] for k in fields],
+                [self._alpha_list[k] for k in fields],
+                [self._gamma_list[k] for k in fields],
             )
         )
 
@@ -454,85 +480,172 @@ class FusionART:
     ) -> Resonance:
         """The search of :meth:`search` on precomputed overlaps, without input checks.
 
-        ``overlaps[k]`` is |x^k ∧ w_j^k| over all committed nodes. Agents that score several
-        related inputs (one per action) assemble these from one pass over the state templates
-        and call this directly; everything else should use :meth:`search`.
+        ``overlaps[k]`` is |x^k ∧ w_j^k| over all committed nodes, ``input_norms[k]`` is |x^k|.
+        Agents assemble these from one pass over the state templates and call this directly;
+        everything else should use :meth:`search`.
+        """
+        if self._n == 0:
+            return Resonance(UNCOMMITTED, float(vigilances[0]))
+        nodes, state_vigilance, perfect = self.search_batch(
+            [np.asarray(o)[None, :] for o in overlaps],
+            input_norms,
+            vigilances,
+            choice_fields,
+            allow_perfect_mismatch,
+        )
+        return Resonance(int(nodes[0]), float(state_vigilance[0]), bool(perfect[0]))
+
+    def search_batch(
+        self,
+        overlaps: Sequence[np.ndarray],
+        input_norms: Sequence[float],
+        vigilances: Sequence[float],
+        choice_fields: Sequence[int],
+        allow_perfect_mismatch: bool = False,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """B searches at once: ``overlaps[k]`` has shape ``(n_nodes,)`` or ``(B, n_nodes)``.
+
+        Rows share the input norms and vigilances; a field's overlap given as ``(n_nodes,)`` is
+        shared by every row. This is how an agent looks up Q(s, a) for every action a in one
+        pass: the state overlap is shared and only the action field differs.
+
+        Returns the resonating node of each row (``UNCOMMITTED`` for none), the state vigilance
+        each search stopped at, and whether the perfect-mismatch rule stopped it.
 
         The walk is exact but rarely sorts. Every node in front of the winner failed, so the
         state vigilance in front of node i is the running max of min(m^1 + ψ, 1) over the nodes
-        before it. The search therefore jumps straight to the best-scoring node that could still
-        resonate, checks it against the vigilance raised by every node in front of it, and only
-        falls back to walking a sorted list when several such jumps fail in a row.
+        before it. The search therefore jumps straight to the best-scoring node that could
+        still resonate, checks it against the vigilance raised by every node in front of it,
+        and only walks a sorted list when several such jumps fail in a row.
         """
-        state_vigilance = float(vigilances[0])
-        if self._n == 0:
-            return Resonance(UNCOMMITTED, state_vigilance)
+        n = self._n
+        rows = max(np.ndim(o) == 2 and np.shape(o)[0] for o in overlaps) or 1
+        if self._kernel is not None and n:
+            return self._search_compiled(
+                overlaps, input_norms, vigilances, choice_fields, allow_perfect_mismatch, rows
+            )
         choice = self._choice(overlaps, choice_fields)
+        choice = np.broadcast_to(choice, (rows, n))
+        state_vigilance = np.full(rows, float(vigilances[0]))
+        nodes = np.full(rows, UNCOMMITTED)
+        stopped_on_mismatch = np.zeros(rows, dtype=bool)
+        if n == 0:
+            return nodes, state_vigilance, stopped_on_mismatch
         # Nodes scoring below the uncommitted node are never reached: it always resonates.
-        candidates = np.flatnonzero(choice >= self._uncommitted_choice(input_norms, choice_fields))
-        if candidates.size == 0:
-            return Resonance(UNCOMMITTED, state_vigilance)
-        scores = choice[candidates]
-        state_match = match_function(overlaps[0][candidates], input_norms[0])
-        others_pass = np.ones(candidates.size, dtype=bool)
+        untried = choice >= self._uncommitted_choice(input_norms, choice_fields)
+        state_match = np.broadcast_to(match_function(overlaps[0], input_norms[0]), (rows, n))
+        others_pass = np.ones((rows, n), dtype=bool)
         for k in range(1, self.n_fields):
             if vigilances[k] > 0.0:  # m >= 0 always passes a zero vigilance
-                others_pass &= (
-                    match_function(overlaps[k][candidates], input_norms[k]) >= (vigilances[k])
-                )
+                others_pass &= match_function(overlaps[k], input_norms[k]) >= vigilances[k]
         perfect = state_match >= 1.0 if allow_perfect_mismatch else None
         tracked = np.minimum(state_match + self.match_tracking_step, 1.0)
-        positions = np.arange(candidates.size)
+        positions = np.arange(n)
+        row_index = np.arange(rows)
+        open_rows = np.ones(rows, dtype=bool)
 
-        def outcome(i: int, vigilance: float, resonant: bool) -> Resonance:
-            return Resonance(int(candidates[i]), vigilance, perfect_mismatch=not resonant)
-
-        # Jumps. ``behind`` marks the nodes not yet tried: after the last failed jump target.
-        behind = np.ones(candidates.size, dtype=bool)
         for _ in range(_MAX_JUMPS):
-            could_stop = behind & others_pass & (state_match >= state_vigilance)
+            could_stop = untried & others_pass & (state_match >= state_vigilance[:, None])
             if perfect is not None:
-                could_stop |= behind & perfect
-            if not could_stop.any():
-                rest = tracked[behind]
-                final = max(state_vigilance, float(rest.max())) if rest.size else state_vigilance
-                return Resonance(UNCOMMITTED, final)
-            target_scores = np.where(could_stop, scores, -np.inf)
-            target = int(np.argmax(target_scores))  # the first index among equal scores
-            best = target_scores[target]
-            in_front = behind & ((scores > best) | ((scores == best) & (positions < target)))
-            if in_front.any():
-                state_vigilance = max(state_vigilance, float(tracked[in_front].max()))
-            resonant = bool(others_pass[target] and state_match[target] >= state_vigilance)
-            if resonant or (perfect is not None and perfect[target]):
-                return outcome(target, state_vigilance, resonant)
-            state_vigilance = max(state_vigilance, float(tracked[target]))
-            behind &= ~in_front
-            behind[target] = False
+                could_stop |= untried & perfect
+            exhausted = open_rows & ~could_stop.any(axis=1)
+            if exhausted.any():
+                # No node left that could resonate: every one fails, then the uncommitted wins.
+                rest = np.where(untried[exhausted], tracked[exhausted], -np.inf).max(axis=1)
+                state_vigilance[exhausted] = np.maximum(state_vigilance[exhausted], rest)
+                open_rows &= ~exhausted
+            if not open_rows.any():
+                break
+            target_scores = np.where(could_stop, choice, -np.inf)
+            target = np.argmax(target_scores, axis=1)  # the first index among equal scores
+            best = target_scores[row_index, target][:, None]
+            in_front = untried & (
+                (choice > best) | ((choice == best) & (positions < target[:, None]))
+            )
+            front = np.where(in_front, tracked, -np.inf).max(axis=1)
+            state_vigilance = np.where(
+                open_rows, np.maximum(state_vigilance, front), state_vigilance
+            )
+            resonant = others_pass[row_index, target] & (
+                state_match[row_index, target] >= state_vigilance
+            )
+            stops = resonant if perfect is None else resonant | perfect[row_index, target]
+            stops &= open_rows
+            nodes[stops] = target[stops]
+            stopped_on_mismatch[stops] = ~resonant[stops]
+            failed = open_rows & ~stops
+            state_vigilance[failed] = np.maximum(
+                state_vigilance[failed], tracked[row_index, target][failed]
+            )
+            untried = untried & ~(in_front & failed[:, None])
+            untried[row_index[failed], target[failed]] = False
+            open_rows &= ~stops
 
-        # Many failed jumps: walk the rest in descending choice, a chunk at a time.
-        remaining = np.flatnonzero(behind)
+        for r in np.flatnonzero(open_rows):
+            node, state_vigilance[r], stopped_on_mismatch[r] = self._sorted_walk(
+                choice[r],
+                untried[r],
+                state_match[r],
+                others_pass[r],
+                tracked[r],
+                None if perfect is None else perfect[r],
+                float(state_vigilance[r]),
+            )
+            nodes[r] = node
+        return nodes, state_vigilance, stopped_on_mismatch
+
+    def _search_compiled(
+        self, overlaps, input_norms, vigilances, choice_fields, allow_perfect_mismatch, rows
+    ):
+        """:meth:`search_batch` in one compiled pass (:mod:`flfalcon.art.kernels`)."""
+        n = self._n
+        stacked = np.empty((self.n_fields, rows, n))
+        for k, overlap in enumerate(overlaps):
+            stacked[k] = overlap
+        key = tuple(int(k) for k in choice_fields)
+        in_choice = self._choice_masks.get(key)
+        if in_choice is None:
+            in_choice = np.zeros(self.n_fields, dtype=bool)
+            in_choice[list(key)] = True
+            self._choice_masks[key] = in_choice
+        return self._kernel(
+            stacked,
+            self._weight_norms[:, :n],
+            np.asarray(input_norms, dtype=float),
+            np.asarray(vigilances, dtype=float),
+            in_choice,
+            self.choice_parameters,
+            self.contributions,
+            self._uncommitted_choice(input_norms, choice_fields),
+            self.match_tracking_step,
+            bool(allow_perfect_mismatch),
+        )
+
+    @staticmethod
+    def _sorted_walk(choice, untried, state_match, others_pass, tracked, perfect, vigilance):
+        """The rest of one search after many failed jumps, in descending choice."""
+        remaining = np.flatnonzero(untried)
         chunk = _FIRST_CHUNK
         while remaining.size:
             if remaining.size > 2 * chunk:
-                part = scores[remaining]
+                part = choice[remaining]
                 kth = np.partition(part, part.size - chunk)[part.size - chunk]
                 in_head = part >= kth
                 head, remaining = remaining[in_head], remaining[~in_head]
             else:
                 head, remaining = remaining, remaining[:0]
-            head = head[np.argsort(-scores[head], kind="stable")]
+            head = head[np.argsort(-choice[head], kind="stable")]
             vigilance_before = np.maximum.accumulate(
-                np.concatenate(([state_vigilance], tracked[head[:-1]]))
+                np.concatenate(([vigilance], tracked[head[:-1]]))
             )
             resonant = others_pass[head] & (state_match[head] >= vigilance_before)
             stops = resonant | perfect[head] if perfect is not None else resonant
             if stops.any():
                 i = int(np.argmax(stops))
-                return outcome(int(head[i]), float(vigilance_before[i]), bool(resonant[i]))
-            state_vigilance = float(max(vigilance_before[-1], tracked[head[-1]]))
+                return int(head[i]), float(vigilance_before[i]), not bool(resonant[i])
+            vigilance = float(max(vigilance_before[-1], tracked[head[-1]]))
             chunk *= 4
-        return Resonance(UNCOMMITTED, state_vigilance)
+        return UNCOMMITTED, vigilance, False
 
     # ------------------------------------------------------------------ learning
 

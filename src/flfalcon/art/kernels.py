@@ -1,0 +1,147 @@
+"""A compiled resonance search, for when numpy's per-call overhead dominates.
+
+At the node counts FALCON reaches (hundreds to a few thousand), one search is some forty small
+numpy calls and their fixed cost outweighs the arithmetic (``benchmarks/bench_art.py``). This
+module does the same search in one compiled pass with numba. It computes exactly what
+:meth:`FusionART.search_batch`'s numpy path computes, operation for operation (the same order of
+additions, products and divisions, no fast-math), so the two give identical results; the tests
+check that on thousands of random networks.
+
+numba is optional: without it, or with ``FLFALCON_KERNELS=numpy`` in the environment, the engine
+uses the numpy path.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+try:  # pragma: no cover - exercised by whichever environment runs the tests
+    if os.environ.get("FLFALCON_KERNELS", "").lower() == "numpy":
+        raise ImportError("numpy kernels requested")
+    from numba import njit
+except ImportError:  # pragma: no cover
+    njit = None
+
+AVAILABLE = njit is not None
+
+# After this many failed jumps a search sorts the rest of its candidates.
+_MAX_JUMPS = 8
+
+
+def _search_rows(
+    overlaps,  # (K, B, n): |x^k ∧ w_j^k| of row b, field k, node j
+    template_norms,  # (K, n)
+    input_norms,  # (K,)
+    vigilances,  # (K,)
+    in_choice,  # (K,) bool: the field takes part in the choice
+    choice_parameters,  # (K,)
+    contributions,  # (K,)
+    uncommitted_choice,
+    step,  # ψ
+    allow_perfect_mismatch,
+):
+    n_fields, rows, n = overlaps.shape
+    nodes = np.full(rows, -1, dtype=np.int64)
+    vigilance_out = np.empty(rows)
+    mismatch_out = np.zeros(rows, dtype=np.bool_)
+    choice = np.empty(n)
+    state_match = np.empty(n)
+    passes = np.empty(n, dtype=np.bool_)
+    untried = np.empty(n, dtype=np.bool_)
+    for b in range(rows):
+        # Choice, match and the static vigilance checks, node by node.
+        for j in range(n):
+            total = 0.0
+            for k in range(n_fields):
+                if in_choice[k]:
+                    total = total + contributions[k] * overlaps[k, b, j] / (
+                        choice_parameters[k] + template_norms[k, j]
+                    )
+            choice[j] = total
+            untried[j] = total >= uncommitted_choice
+            if input_norms[0] > 0.0:
+                state_match[j] = overlaps[0, b, j] / input_norms[0]
+            else:
+                state_match[j] = 1.0
+            ok = True
+            for k in range(1, n_fields):
+                if vigilances[k] > 0.0:
+                    m = overlaps[k, b, j] / input_norms[k] if input_norms[k] > 0.0 else 1.0
+                    if not m >= vigilances[k]:
+                        ok = False
+            passes[j] = ok
+        vigilance = vigilances[0]
+        node = -1
+        mismatch = False
+        done = False
+        for _ in range(_MAX_JUMPS):
+            # The best-scoring untried node that could still resonate (first index on ties).
+            target = -1
+            best = -np.inf
+            for j in range(n):
+                if untried[j]:
+                    could = passes[j] and state_match[j] >= vigilance
+                    if allow_perfect_mismatch and state_match[j] >= 1.0:
+                        could = True
+                    if could and choice[j] > best:
+                        best = choice[j]
+                        target = j
+            if target < 0:
+                for j in range(n):
+                    if untried[j]:
+                        tracked = min(state_match[j] + step, 1.0)
+                        if tracked > vigilance:
+                            vigilance = tracked
+                done = True
+                break
+            # Every node in front of it fails and raises the state vigilance.
+            for j in range(n):
+                if untried[j] and (choice[j] > best or (choice[j] == best and j < target)):
+                    tracked = min(state_match[j] + step, 1.0)
+                    if tracked > vigilance:
+                        vigilance = tracked
+                    untried[j] = False
+            resonant = passes[target] and state_match[target] >= vigilance
+            if resonant or (allow_perfect_mismatch and state_match[target] >= 1.0):
+                node = target
+                mismatch = not resonant
+                done = True
+                break
+            tracked = min(state_match[target] + step, 1.0)
+            if tracked > vigilance:
+                vigilance = tracked
+            untried[target] = False
+        if not done:
+            # Many failed jumps: walk the rest in descending choice (stable on ties).
+            remaining = np.flatnonzero(untried)
+            order = remaining[np.argsort(-choice[remaining], kind="mergesort")]
+            for j in order:
+                resonant = passes[j] and state_match[j] >= vigilance
+                if resonant or (allow_perfect_mismatch and state_match[j] >= 1.0):
+                    node = j
+                    mismatch = not resonant
+                    break
+                tracked = min(state_match[j] + step, 1.0)
+                if tracked > vigilance:
+                    vigilance = tracked
+        nodes[b] = node
+        vigilance_out[b] = vigilance
+        mismatch_out[b] = mismatch
+    return nodes, vigilance_out, mismatch_out
+
+
+def _field_overlap(weights, start, stop, n, x):
+    """|x ∧ w_j| of one field for nodes 0..n-1 of a feature-major array, summed in order."""
+    out = np.empty(n)
+    for j in range(n):
+        total = min(weights[start, j], x[0])
+        for i in range(1, stop - start):
+            total += min(weights[start + i, j], x[i])
+        out[j] = total
+    return out
+
+
+search_rows = njit(cache=True, nogil=True)(_search_rows) if AVAILABLE else None
+field_overlap = njit(cache=True, nogil=True)(_field_overlap) if AVAILABLE else None
