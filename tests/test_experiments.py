@@ -212,6 +212,8 @@ def test_shipped_minefield_experiment():
     assert exp.system("td-falcon-rva").name == "TD-FALCON-Reward-Vigilance-Adaptation"
     assert [f.name for f in exp.figures] == ["fig3_success_rate", "fig4_code_population"]
     assert [f.metric for f in exp.figures] == ["success", "code_population"]
+    # Q-learning's table dwarfs the FALCON populations: Fig. 4 uses a log scale.
+    assert [f.yscale for f in exp.figures] == ["linear", "log"]
     quick = exp.with_changes(quick=True)
     assert quick.runs < exp.runs and quick.trials < exp.trials
 
@@ -224,6 +226,7 @@ def test_shipped_minefield_experiment():
         (lambda d: d["figures"][0].update(metric="speed"), "figures[0].metric"),
         (lambda d: d["systems"].update({"bad label": {}}), "system label"),
         (lambda d: d.pop("environment"), "missing key environment"),
+        (lambda d: d["figures"][1].update(yscale="sideways"), "figures[1].yscale must be one of"),
     ],
 )
 def test_bad_configuration_is_refused(change, message):

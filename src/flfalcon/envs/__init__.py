@@ -3,6 +3,7 @@
 import gymnasium
 
 MINEFIELD_ID = "flfalcon/Minefield-v0"
+PURSUIT_EVASION_ID = "flfalcon/PursuitEvasion-v0"
 
 
 def register_environments() -> None:
@@ -11,10 +12,19 @@ def register_environments() -> None:
     ``flfalcon/Minefield-v0`` is :class:`flfalcon.envs.minefield.MinefieldEnv`. It is registered
     without ``max_episode_steps``: the environment truncates itself after ``max_steps``, so
     ``gymnasium.make`` adds no ``TimeLimit`` wrapper and ``make(..., max_steps=n)`` just works.
+
+    ``flfalcon/PursuitEvasion-v0`` is :class:`flfalcon.envs.pursuit_evasion.PursuitEvasionEnv`,
+    likewise without ``max_episode_steps``: its mission ends by itself after ``mission_steps``.
     """
     if MINEFIELD_ID not in gymnasium.registry:
         gymnasium.register(
             id=MINEFIELD_ID,
             entry_point="flfalcon.envs.minefield:MinefieldEnv",
+            max_episode_steps=None,
+        )
+    if PURSUIT_EVASION_ID not in gymnasium.registry:
+        gymnasium.register(
+            id=PURSUIT_EVASION_ID,
+            entry_point="flfalcon.envs.pursuit_evasion:PursuitEvasionEnv",
             max_episode_steps=None,
         )

@@ -85,6 +85,7 @@ PLOTTABLE_METRICS = (
     "reward_vigilance",
 )
 BANDS = ("std", "ci95")
+YSCALES = ("linear", "log")
 _LABEL = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 
 #: The paper's figure names, used when ``flfalcon.agents`` does not provide them.
@@ -135,6 +136,7 @@ class FigureSpec:
     title: str = ""
     percent: bool = False
     band: str = "std"
+    yscale: str = "linear"  # "log" keeps small populations readable beside Q-learning's table
 
 
 @dataclass(frozen=True)
@@ -309,7 +311,7 @@ def _figure(i: int, table: Any) -> FigureSpec:
     where = f"figures[{i}]"
     _check_keys(
         table,
-        {"name", "metric", "ylabel", "title", "percent", "band"},
+        {"name", "metric", "ylabel", "title", "percent", "band", "yscale"},
         where,
         required={"name", "metric"},
     )
@@ -327,6 +329,9 @@ def _figure(i: int, table: Any) -> FigureSpec:
     percent = table.get("percent", False)
     if not isinstance(percent, bool):
         raise ConfigError(f"{where}.percent must be true or false, got {percent!r}")
+    yscale = _string(f"{where}.yscale", table.get("yscale", "linear"))
+    if yscale not in YSCALES:
+        raise ConfigError(f"{where}.yscale must be one of {', '.join(YSCALES)}, got {yscale!r}")
     return FigureSpec(
         name=name,
         metric=metric,
@@ -334,6 +339,7 @@ def _figure(i: int, table: Any) -> FigureSpec:
         title=_string(f"{where}.title", table.get("title", "")),
         percent=percent,
         band=band,
+        yscale=yscale,
     )
 
 

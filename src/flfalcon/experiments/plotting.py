@@ -64,6 +64,8 @@ def plot_figure(
         mean, lo, hi = _curves(data, figure.metric, experiment.window, figure.band)
         ax.plot(x, mean * scale, color=color, linewidth=1.4, label=system.name)
         ax.fill_between(x, lo * scale, hi * scale, color=color, alpha=0.15, linewidth=0)
+    if figure.yscale == "log":
+        ax.set_yscale("log")  # systems at zero (Monte-Carlo's population) drop out of view
     ax.set_xlabel("Trial")
     ax.set_ylabel(figure.ylabel)
     ax.set_xlim(1, experiment.trials)
