@@ -53,7 +53,13 @@ def plot_figure(
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
     scale = 100.0 if figure.percent else 1.0
-    colors = [f"C{i % 10}" for i in range(len(experiment.systems))]
+    n_systems = len(experiment.systems)
+    if n_systems <= 10:
+        colors = [f"C{i}" for i in range(n_systems)]
+    else:  # more lines than the default cycle has colours: no two systems may share one
+        from matplotlib import colormaps
+
+        colors = [colormaps["tab20"](i % 20) for i in range(n_systems)]
     counts = []
     for system, color in zip(experiment.systems, colors, strict=True):
         data = runs.get(system.label, [])

@@ -1,0 +1,83 @@
+"""Why TD-FALCON-RVA behaves like TD-FALCON on the minefield: how often does ρ³ matter?
+
+Trains ``td-falcon-rva`` exactly as run k of ``flfalcon reproduce minefield`` does (same seeds),
+and at every Direct Code Access step also asks what DCA would have chosen with the reward
+vigilance at TD-FALCON's fixed 0.0. It prints, per 500 trials, the share of DCA steps where the
+adapted ρ³ changed the chosen node, the mean adapted ρ³, and the share of exploited nodes whose
+Q lies below it.
+
+    python docs/experiments/diagnose_rva.py            # runs 1 and 2
+    python docs/experiments/diagnose_rva.py 1,2,3
+
+It then checks ρ³ in LEARN mode alone: ``td-falcon`` with a fixed LEARN ρ³ of 0, 0.5, 0.8 and
+0.9 (run 1's seeds, 500 trials), and prints which training histories are identical to ρ³ = 0's.
+"""
+
+import sys
+
+import gymnasium as gym
+import numpy as np
+
+import flfalcon
+from flfalcon.agents.falcon import ACTION, FalconAgent
+from flfalcon.experiments.seeds import run_seeds
+
+
+def diagnose(run: int, trials: int = 2000, seed: int = 2015) -> None:
+    seeds = run_seeds(seed, run)
+    env = gym.make("flfalcon/Minefield-v0", layout="per_run")
+    agent = flfalcon.make_agent("td-falcon-rva", env, seed=seeds.agent_seed)
+    assert isinstance(agent, FalconAgent)
+    counts = {"dca": 0, "changed": 0}
+    vigilances = []
+    original = agent._direct_code_access
+
+    def watched(obs):
+        node = original(obs)
+        net = agent.network
+        if net.n_nodes:
+            _, state_norm, state_overlap = agent._state(obs)
+            c = agent.config
+            without = net.search_fields(
+                (state_overlap, net.template_norms(ACTION), net.component(agent._reward_row)),
+                (state_norm, *agent._dca_norms),
+                (c.state_vigilance, c.perform_action_vigilance, 0.0),
+                agent._dca_fields,
+            ).node
+            counts["dca"] += 1
+            counts["changed"] += int(without != node)
+            vigilances.append(agent.perform_reward_vigilance)
+        return node
+
+    agent._direct_code_access = watched
+    for block in range(trials // 500):
+        counts.update(dca=0, changed=0)
+        vigilances.clear()
+        history = agent.learn(env, 500, seed=seeds.env_seed if block == 0 else None)
+        share = counts["changed"] / max(counts["dca"], 1)
+        print(
+            f"run {run} trials {500 * block + 1}-{500 * (block + 1)}: "
+            f"DCA steps {counts['dca']}, changed by rho3 {counts['changed']} ({share:.2%}); "
+            f"mean rho3 {np.mean(vigilances):.3f}; success {history.success_rate():.3f}"
+        )
+
+
+def learn_vigilance_check(run: int = 1, trials: int = 500, seed: int = 2015) -> None:
+    seeds = run_seeds(seed, run)
+    histories = {}
+    for vigilance in (0.0, 0.5, 0.8, 0.9):
+        env = gym.make("flfalcon/Minefield-v0", layout="per_run")
+        agent = flfalcon.make_agent(
+            "td-falcon", env, seed=seeds.agent_seed, learn_reward_vigilance=vigilance
+        )
+        history = agent.learn(env, trials, seed=seeds.env_seed)
+        histories[vigilance] = [(r.outcome, r.steps, r.code_population) for r in history]
+    for vigilance in (0.5, 0.8, 0.9):
+        same = histories[vigilance] == histories[0.0]
+        print(f"td-falcon, {trials} trials: LEARN rho3 {vigilance} identical to 0.0: {same}")
+
+
+if __name__ == "__main__":
+    for k in (int(v) for v in (sys.argv[1] if len(sys.argv) > 1 else "1,2").split(",")):
+        diagnose(k)
+    learn_vigilance_check()
