@@ -13,7 +13,8 @@
     flfalcon play model.npz [--episodes K] [--render ansi|gif] [--out FILE]
     flfalcon demo
 
-Exit status: 0 done, 1 a run failed, 2 a usage or configuration error (one line on stderr),
+Exit status: 0 done, 1 a run failed or a file could not be written (e.g. a full disk), 2 a
+usage or configuration error (one line on stderr),
 130 interrupted (Ctrl-C; the complete runs are kept and the same command resumes).
 """
 
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -59,6 +61,26 @@ def _non_negative_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
     if value < 0:
         raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not 0 < value < math.inf:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
+
+
+def _non_negative_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative number, got {text!r}") from None
+    if not 0 <= value < math.inf:
+        raise argparse.ArgumentTypeError(f"expected a non-negative number, got {text!r}")
     return value
 
 
@@ -240,6 +262,8 @@ def _make_env(env_id: str, kwargs: dict[str, Any], render_mode: str | None = Non
 
     import flfalcon  # noqa: F401 - registers flfalcon/... ids
 
+    if "render_mode" in kwargs:  # "human" would fail deep in a training step
+        raise UsageError("--env-kwargs: render_mode is not an environment argument here")
     try:
         if render_mode is not None:
             return gym.make(env_id, render_mode=render_mode, **kwargs)
@@ -258,6 +282,8 @@ def _make_agent(name: str, env, seed: int, params: dict[str, Any]):
 
 
 def cmd_train(args) -> int:
+    if Path(args.save).name in ("", ".", ".."):  # before training, not after
+        raise UsageError(f"--save needs a file name, got {args.save!r}")
     env_kwargs = parse_assignments(args.env_kwargs, "--env-kwargs")
     params = parse_assignments(args.param, "--param")
     env = _make_env(args.env_id, env_kwargs)
@@ -323,6 +349,16 @@ def cmd_play(args) -> int:
     env_id, kwargs, seed = _env_spec_of(agent, model, args)
     mode = "rgb_array" if args.render == "gif" else "ansi"
     env = _make_env(env_id, kwargs, render_mode=mode)
+    if (
+        env.observation_space != agent.observation_space
+        or getattr(env.action_space, "n", None) != agent.n_actions
+    ):
+        env.close()
+        raise UsageError(
+            f"{model} was trained on observations {agent.observation_space} and "
+            f"{agent.n_actions} actions; {env_id} gives {env.observation_space} and "
+            f"{env.action_space}"
+        )
     text: list[str] = []
     frames: list = []
     successes = 0
@@ -482,8 +518,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env", metavar="ENV_ID", help="environment, if the model does not record it")
     p.add_argument("--env-kwargs", action="append", metavar="KW", help="as for train")
     p.add_argument("--seed", type=_non_negative_int, help="first reset's seed (default: training)")
-    p.add_argument("--fps", type=float, default=4.0, help="GIF frames per second (default 4)")
-    p.add_argument("--delay", type=float, default=0.0, help="seconds between text frames")
+    p.add_argument(
+        "--fps", type=_positive_float, default=4.0, help="GIF frames per second (default 4)"
+    )
+    p.add_argument(
+        "--delay", type=_non_negative_float, default=0.0, help="seconds between text frames"
+    )
     p.set_defaults(func=cmd_play)
 
     p = sub.add_parser(
@@ -534,6 +574,16 @@ def main(argv: list[str] | None = None) -> int:
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_OK
+    except OSError as e:  # a full disk, a missing folder: one line naming the file
+        import errno
+
+        where = f"{e.filename}: " if e.filename else ""
+        reason = (e.strerror or str(e)).lower()
+        hint = ""
+        if e.errno == errno.ENOSPC and args.command in ("reproduce", "run"):
+            hint = "; free some space and run the same command again (complete runs are kept)"
+        print(f"flfalcon {args.command}: error: {where}{reason}{hint}", file=sys.stderr)
+        return EXIT_FAILED
 
 
 if __name__ == "__main__":

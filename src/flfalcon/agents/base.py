@@ -8,8 +8,10 @@ model file.
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Callable, Iterator
+import numbers
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import asdict, dataclass, fields
 
 import gymnasium as gym
@@ -73,9 +75,45 @@ class TrainingHistory:
         return [asdict(r) for r in self.records]
 
 
+def info_dict(info) -> Mapping:
+    """The env's ``info``: a dict, or None for an empty one; anything else raises."""
+    if info is None:
+        return {}
+    if not isinstance(info, Mapping):
+        raise ValueError(f"info must be a dict (the env's info) or None, got {info!r}")
+    return info
+
+
+def check_action(action, n_actions: int) -> int:
+    """``action`` as an int; anything but an integer in 0..n_actions-1 raises ``ValueError``."""
+    if isinstance(action, np.ndarray) and action.shape == ():
+        action = action.item()
+    if (
+        isinstance(action, bool | np.bool_)
+        or not isinstance(action, int | np.integer)
+        or not 0 <= action < n_actions
+    ):
+        raise ValueError(f"action must be an integer in 0..{n_actions - 1}, got {action!r}")
+    return int(action)
+
+
+def check_reward(reward) -> float:
+    """``reward`` as a float; anything but a finite real number raises ``ValueError``."""
+    if isinstance(reward, np.ndarray) and reward.shape == ():
+        reward = reward.item()
+    value = math.nan
+    if isinstance(reward, numbers.Real) and not isinstance(reward, bool | np.bool_):
+        with contextlib.suppress(OverflowError):  # an int beyond any float stays NaN
+            value = float(reward)
+    if not math.isfinite(value):
+        raise ValueError(f"reward must be a finite number, got {reward!r}")
+    return value
+
+
 def action_mask_of(info: dict | None, n_actions: int) -> np.ndarray:
     """``info["action_mask"]`` as booleans, or every action valid when the env gives none."""
-    if info is None or info.get("action_mask") is None:
+    info = info_dict(info)
+    if info.get("action_mask") is None:
         return np.ones(n_actions, dtype=bool)
     mask = np.asarray(info["action_mask"], dtype=bool)
     if mask.shape != (n_actions,):
@@ -115,6 +153,8 @@ class Agent:
                 f"the agent needs a Discrete action space, got {type(action_space).__name__}"
             )
         self.n_actions = int(action_space.n)
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
         self.seed = int(seed)
         self.rng = np.random.default_rng(seed)
         self._trial_steps = 0

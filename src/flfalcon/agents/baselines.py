@@ -7,7 +7,17 @@ from dataclasses import asdict, dataclass, fields
 import gymnasium as gym
 import numpy as np
 
-from flfalcon.agents.base import SUCCESS, Agent, action_mask_of, outcome_of
+from flfalcon.agents.base import (
+    SUCCESS,
+    Agent,
+    action_mask_of,
+    check_action,
+    check_reward,
+    info_dict,
+    outcome_of,
+)
+from flfalcon.agents.config import _plain
+from flfalcon.agents.encoding import ObservationEncoder
 
 
 @dataclass
@@ -35,10 +45,11 @@ class QLearningConfig:
 
     def validate(self) -> None:
         for name in self.parameter_names():
-            value = getattr(self, name)
+            value = _plain(getattr(self, name))
+            setattr(self, name, value)
             if isinstance(value, bool) or not isinstance(value, int | float):
                 raise ValueError(f"{name} must be a number in [0, 1], got {value!r}")
-            if not 0.0 <= float(value) <= 1.0:
+            if not 0.0 <= value <= 1.0:
                 raise ValueError(f"{name} must lie in [0, 1], got {value!r}")
 
     def to_dict(self) -> dict:
@@ -52,9 +63,30 @@ class QLearningConfig:
         return cls(**data)
 
 
-def state_key(obs) -> bytes:
-    """The exact discrete state: the observation's bytes (no generalisation at all)."""
-    return np.ascontiguousarray(obs).tobytes()
+def state_key(obs, dtype=None) -> bytes:
+    """The exact discrete state: the observation's bytes (no generalisation at all).
+
+    ``dtype`` is the observation space's: the same values give the same key whatever
+    container they come in (a list, a float64 array, ...).
+    """
+    return np.ascontiguousarray(obs, dtype=dtype).tobytes()
+
+
+def observation_check(space: gym.spaces.Space):
+    """A function that raises ``ValueError``, saying what is wrong, for a bad observation."""
+    try:
+        return ObservationEncoder(space).encode  # bounded Box, Discrete: the FALCON checks
+    except ValueError:  # any other space: its own contains()
+
+        def check(obs) -> None:
+            try:
+                inside = space.contains(np.asarray(obs, dtype=space.dtype))
+            except (TypeError, ValueError):
+                inside = False
+            if not inside:
+                raise ValueError(f"observation {obs!r} is outside the observation space {space}")
+
+        return check
 
 
 class QLearningAgent(Agent):
@@ -69,6 +101,8 @@ class QLearningAgent(Agent):
     ) -> None:
         super().__init__(action_space, seed)
         self.observation_space = observation_space
+        self._check = observation_check(observation_space)
+        self._key_dtype = getattr(observation_space, "dtype", None)
         self.config = config if config is not None else QLearningConfig()
         self.config.validate()
         self._epsilon = float(self.config.initial_epsilon)
@@ -88,18 +122,13 @@ class QLearningAgent(Agent):
     def epsilon(self) -> float:
         return self._epsilon
 
-    def _check(self, obs) -> None:
-        if not self.observation_space.contains(np.asarray(obs, dtype=self.observation_space.dtype)):
-            raise ValueError(
-                f"observation {obs!r} is outside the observation space {self.observation_space}"
-            )
-
     def q_values(self, obs) -> np.ndarray:
-        row = self.table.get(state_key(obs))
+        self._check(obs)
+        row = self.table.get(state_key(obs, self._key_dtype))
         return row[0].copy() if row is not None else np.full(self.n_actions, self.config.initial_q)
 
     def _greedy(self, obs, mask, deterministic: bool) -> tuple[int, bool]:
-        row = self.table.get(state_key(obs))
+        row = self.table.get(state_key(obs, self._key_dtype))
         if row is None or not row[1].any():
             return -1, False
         q = np.where(mask, row[0], -np.inf) if mask.any() else row[0]
@@ -120,6 +149,7 @@ class QLearningAgent(Agent):
         return self.random_valid_action(mask)
 
     def predict(self, obs, info: dict | None = None, deterministic: bool = True) -> int:
+        self._check(obs)
         mask = action_mask_of(info, self.n_actions)
         action, known = self._greedy(obs, mask, deterministic)
         if known:
@@ -130,25 +160,25 @@ class QLearningAgent(Agent):
 
     def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> None:
         c = self.config
-        action = int(action)
-        if not 0 <= action < self.n_actions:
-            raise ValueError(f"action must be in 0..{self.n_actions - 1}, got {action}")
+        action = check_action(action, self.n_actions)
+        reward = check_reward(reward)
         self._check(obs)
-        info = info or {}
+        self._check(next_obs)
+        info = info_dict(info)
         if terminated:
-            success = outcome_of(info, terminated, truncated, float(reward)) == SUCCESS
+            success = outcome_of(info, terminated, truncated, reward) == SUCCESS
             next_max = c.success_terminal_value if success else c.failure_terminal_value
         else:
             mask = action_mask_of(info, self.n_actions)
             next_q = self.q_values(next_obs)
             next_max = float(next_q[mask].max() if mask.any() else next_q.max())
-        key = state_key(obs)
+        key = state_key(obs, self._key_dtype)
         row = self.table.get(key)
         if row is None:
             row = (np.full(self.n_actions, c.initial_q), np.zeros(self.n_actions, dtype=bool))
             self.table[key] = row
         q, learned = row
-        q[action] += c.td_learning_rate * (float(reward) + c.discount * next_max - q[action])
+        q[action] += c.td_learning_rate * (reward + c.discount * next_max - q[action])
         if not learned[action]:
             learned[action] = True
             self._entries += 1
@@ -165,6 +195,7 @@ class RandomAgent(Agent):
     def __init__(self, observation_space, action_space, seed: int = 0) -> None:
         super().__init__(action_space, seed)
         self.observation_space = observation_space
+        self._check = observation_check(observation_space)
         self.config = None
 
     @classmethod
@@ -172,17 +203,18 @@ class RandomAgent(Agent):
         return cls(env.observation_space, env.action_space, seed)
 
     def act(self, obs, info: dict | None = None) -> int:
-        if not self.observation_space.contains(np.asarray(obs, dtype=self.observation_space.dtype)):
-            raise ValueError(
-                f"observation {obs!r} is outside the observation space {self.observation_space}"
-            )
+        self._check(obs)
         self._count_step(exploited=False)
         return self.random_valid_action(action_mask_of(info, self.n_actions))
 
     def predict(self, obs, info: dict | None = None, deterministic: bool = True) -> int:
+        self._check(obs)
         return self.random_valid_action(action_mask_of(info, self.n_actions))
 
     def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> None:
-        action = int(action)
-        if not 0 <= action < self.n_actions:
-            raise ValueError(f"action must be in 0..{self.n_actions - 1}, got {action}")
+        # Nothing is learned, but bad input is still refused, as every agent does.
+        check_action(action, self.n_actions)
+        check_reward(reward)
+        self._check(obs)
+        self._check(next_obs)
+        info_dict(info)

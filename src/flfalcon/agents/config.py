@@ -7,6 +7,8 @@ combination of them. Every [choice] the SPEC makes is a field here too, so a use
 
 from __future__ import annotations
 
+import math
+import numbers
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
@@ -19,6 +21,13 @@ TEMPLATE_LEARNING = ("standard", "bidirectional")
 DCA_CHOICE_FIELDS = ("all", "state")
 ADAPTED_VIGILANCE_MODES = ("learn", "learn_and_perform")
 CONFIDENCE_REINFORCEMENT = ("positive_polarity", "always")
+
+
+def _plain(value: Any) -> Any:
+    """A numpy scalar as the Python number it holds, so it validates and saves like one."""
+    if isinstance(value, numbers.Number) and not isinstance(value, bool) and hasattr(value, "item"):
+        return value.item()
+    return value
 
 
 @dataclass
@@ -49,7 +58,7 @@ class FalconConfig:
     initial_reward_vigilance: float = 1.0  # adaptive systems start high [SPEC choice]
     # Where the adapted ρ^3 is used [SPEC choice]. §IV-B: ρ^3 "is used to select cognitive nodes
     # that recommend action choices" (PERFORM), and PolarizedQ / estQ time it for LEARN. In LEARN
-    # alone it cannot act: Q moves by at most α per step, so a matching node passes any ρ^3 < ~0.9.
+    # alone it barely acts: Q moves little per step, so a matching node passes any ρ^3 up to ~0.8.
     adapted_vigilance_modes: str = "learn_and_perform"
     adaptation_rate: float = 0.5  # ν
     upper_scale: float = 1.05  # α_u
@@ -146,18 +155,32 @@ class FalconConfig:
             "pruning_confidence_threshold",
             "match_tracking_step",
         )
+        numeric = (*unit_interval, "upper_scale", "lower_scale", "certainty_temperature")
+        for name in (*numeric, "pruning_age_threshold", "first_step_polarity"):
+            setattr(self, name, _plain(getattr(self, name)))
         for name in unit_interval:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float):
                 raise ValueError(f"{name} must be a number in [0, 1], got {value!r}")
-            if not 0.0 <= float(value) <= 1.0:
+            if not 0.0 <= value <= 1.0:  # exact for any int, however large
                 raise ValueError(f"{name} must lie in [0, 1], got {value!r}")
         for name in ("upper_scale", "lower_scale", "certainty_temperature"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0:
-                raise ValueError(f"{name} must be a positive number, got {value!r}")
+            # Finite, and 1 / value too: T divides Q in (5), the scales multiply Q.
+            try:
+                ok = not isinstance(value, bool) and isinstance(value, int | float)
+                ok = ok and 0 < float(value) < math.inf and math.isfinite(1.0 / float(value))
+            except OverflowError:  # an int beyond any float
+                ok = False
+            if not ok:
+                raise ValueError(f"{name} must be a positive finite number, got {value!r}")
         for name in ("choice_parameters", "contributions"):
-            value = tuple(getattr(self, name))
+            try:
+                value = tuple(_plain(v) for v in getattr(self, name))
+            except TypeError:
+                raise ValueError(
+                    f"{name} must be 3 numbers in [0, 1], got {getattr(self, name)!r}"
+                ) from None
             if len(value) != 3 or not all(
                 isinstance(v, int | float) and not isinstance(v, bool) and 0.0 <= v <= 1.0
                 for v in value
@@ -166,12 +189,16 @@ class FalconConfig:
             setattr(self, name, tuple(float(v) for v in value))
         if min(self.choice_parameters) <= 0.0:
             raise ValueError(f"choice_parameters must be > 0, got {self.choice_parameters!r}")
-        if not isinstance(self.pruning_age_threshold, int) or self.pruning_age_threshold < 0:
+        if (
+            isinstance(self.pruning_age_threshold, bool)
+            or not isinstance(self.pruning_age_threshold, int)
+            or self.pruning_age_threshold < 0
+        ):
             raise ValueError(
                 f"pruning_age_threshold must be a non-negative integer, got "
                 f"{self.pruning_age_threshold!r}"
             )
-        if self.first_step_polarity not in (0, 1):
+        if type(self.first_step_polarity) is not int or self.first_step_polarity not in (0, 1):
             raise ValueError(
                 f"first_step_polarity must be 0 or 1, got {self.first_step_polarity!r}"
             )

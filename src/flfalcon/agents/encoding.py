@@ -61,8 +61,12 @@ class ObservationEncoder:
 
     def encode(self, obs) -> np.ndarray:
         """The state vector of one observation; a bad observation raises ``ValueError``."""
+        try:
+            array = np.asarray(obs)
+        except (TypeError, ValueError) as error:  # e.g. a ragged list
+            raise ValueError(f"observation must be numeric, got {obs!r}") from error
         if self.kind == "discrete":
-            value = np.asarray(obs)
+            value = array
             if value.shape != () or not np.issubdtype(value.dtype, np.integer):
                 raise ValueError(
                     f"observation must be one integer of Discrete({self.n_values}), got {obs!r}"
@@ -76,10 +80,14 @@ class ObservationEncoder:
             state = np.zeros(self.n_values)
             state[index] = 1.0
             return state
-        try:
-            values = np.asarray(obs, dtype=float)
-        except (TypeError, ValueError) as error:
-            raise ValueError(f"observation must be numeric, got {obs!r}") from error
+        # Bool, int and float arrays are read as floats; text, complex, dates and objects are
+        # refused rather than parsed or truncated.
+        if array.dtype.kind not in "biuf":
+            raise ValueError(
+                f"observation must be numeric (bool, int or float), got dtype {array.dtype}: "
+                f"{obs!r}"
+            )
+        values = array.astype(float)
         if values.shape != self.shape:
             raise ValueError(
                 f"observation has shape {values.shape}, the agent expects {self.shape}"

@@ -17,12 +17,21 @@ template rows. That gives bit-for-bit the search :meth:`FusionART.search` would 
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
 
-from flfalcon.agents.base import SUCCESS, Agent, action_mask_of, outcome_of
+from flfalcon.agents.base import (
+    SUCCESS,
+    Agent,
+    action_mask_of,
+    check_action,
+    check_reward,
+    info_dict,
+    outcome_of,
+)
 from flfalcon.agents.config import FalconConfig
 from flfalcon.agents.encoding import ObservationEncoder
 from flfalcon.art import UNCOMMITTED, FusionART, norm
@@ -121,7 +130,7 @@ class FalconAgent(Agent):
         # A = all ones with R = (1, 0), and one-hot A with R = (Q, 1 - Q).
         self._q_norms = (1.0, 2.0)
         self._dca_norms = (float(self.n_actions), 1.0)
-        self._cache: dict[bytes, tuple[np.ndarray, float, np.ndarray]] = {}
+        self._cache: dict[tuple, tuple[np.ndarray, float, np.ndarray]] = {}
         self._one_hot = np.eye(self.n_actions)
 
     # ------------------------------------------------------------------ properties
@@ -167,7 +176,12 @@ class FalconAgent(Agent):
         Cached per observation, since one step looks up the same state several times; the
         cache is patched whenever a node learns and cleared when nodes are pruned.
         """
-        key = np.asarray(obs).tobytes()
+        try:
+            array = np.asarray(obs)
+            # dtype and shape are part of the key: other bytes-alike input is checked afresh.
+            key = (array.dtype.str, array.shape, array.tobytes())
+        except (TypeError, ValueError):  # e.g. a ragged list; encode() says what is wrong
+            key = None
         entry = self._cache.get(key)
         if entry is None:
             x = self.encoder.encode(obs)
@@ -305,8 +319,11 @@ class FalconAgent(Agent):
     # ------------------------------------------------------------------ learning
 
     def _polarity(self, reward: float, success: bool, info: dict) -> int:
-        if info.get("polarity") is not None:
-            return int(info["polarity"])
+        polarity = info.get("polarity")
+        if polarity is not None:
+            if not isinstance(polarity, numbers.Real | np.bool_) or polarity not in (0, 1):
+                raise ValueError(f"info['polarity'] must be 0, 1 or None, got {polarity!r}")
+            return int(polarity)
         return default_polarity(
             reward,
             self._previous_reward,
@@ -329,13 +346,9 @@ class FalconAgent(Agent):
         """One learning step of Algorithm 2 (steps 9-11) with the FL-FALCON enhancements."""
         c = self.config
         net = self.network
-        action = int(action)
-        if not 0 <= action < self.n_actions:
-            raise ValueError(f"action must be in 0..{self.n_actions - 1}, got {action}")
-        reward = float(reward)
-        if not np.isfinite(reward):
-            raise ValueError(f"reward must be finite, got {reward}")
-        info = info or {}
+        action = check_action(action, self.n_actions)
+        reward = check_reward(reward)
+        info = info_dict(info)
         success = outcome_of(info, terminated, truncated, reward) == SUCCESS
         polarity = self._polarity(reward, success, info)
 
@@ -343,6 +356,7 @@ class FalconAgent(Agent):
         _, state_norm, state_overlap = self._state(obs)
         q = self._q_lookup(state_overlap, state_norm, action)
         if terminated:
+            self.encoder.encode(next_obs)  # only checked: a terminal state is never looked up
             next_max = bootstrap_value(0.0, True, success)
         else:
             mask = action_mask_of(info, self.n_actions)

@@ -9,6 +9,7 @@ loading never runs code.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import os
@@ -57,10 +58,17 @@ def _space_from_json(data: dict[str, Any]) -> gym.spaces.Space:
     if kind == "Box":
         shape = tuple(int(s) for s in data["shape"])
         dtype = np.dtype(data["dtype"])
+        if dtype.kind not in "biuf":
+            raise ValueError(f"observation space dtype {dtype} is not numeric")
         low = np.asarray(data["low"], dtype=dtype).reshape(shape)
         high = np.asarray(data["high"], dtype=dtype).reshape(shape)
         return gym.spaces.Box(low, high, shape, dtype=dtype)
-    raise ModelFileError(f"unknown observation space type {kind!r} in model file")
+    raise ValueError(f"unknown observation space type {kind!r}")
+
+
+def _key_width(space: gym.spaces.Space) -> int:
+    """Bytes of one Q-learning state key: an observation in the space's dtype (state_key)."""
+    return np.zeros(space.shape or (), dtype=space.dtype).nbytes
 
 
 def _rng_state(agent: Agent) -> dict[str, Any]:
@@ -70,8 +78,8 @@ def _rng_state(agent: Agent) -> dict[str, Any]:
 def _set_rng_state(agent: Agent, state: dict[str, Any]) -> None:
     try:
         agent.rng.bit_generator.state = state
-    except (TypeError, ValueError, KeyError) as error:
-        raise ModelFileError(f"model file has an invalid generator state: {error}") from error
+    except (TypeError, ValueError, KeyError, OverflowError) as error:
+        raise ValueError(f"invalid generator state: {error}") from error
 
 
 # ---------------------------------------------------------------- save
@@ -80,6 +88,8 @@ def _set_rng_state(agent: Agent, state: dict[str, Any]) -> None:
 def save_agent(agent: Agent, path: str | os.PathLike) -> Path:
     """Write ``agent`` to ``path`` (``.npz`` is appended if missing) and return the path."""
     path = Path(path)
+    if path.name in ("", ".", ".."):
+        raise ValueError(f"a model file needs a file name, got the folder {str(path)!r}")
     if path.suffix != ".npz":
         path = path.with_name(path.name + ".npz")
     header: dict[str, Any] = {
@@ -110,9 +120,10 @@ def save_agent(agent: Agent, path: str | os.PathLike) -> Path:
         header["config"] = agent.config.to_dict()
         header["epsilon"] = agent.epsilon
         keys = list(agent.table)
+        # An empty table still has the keys' width (numpy cannot infer -1 from nothing).
         arrays["state_keys"] = np.array(
             [np.frombuffer(k, dtype=np.uint8) for k in keys], dtype=np.uint8
-        ).reshape(len(keys), -1)
+        ).reshape(len(keys), -1 if keys else _key_width(agent.observation_space))
         arrays["q_values"] = np.array([agent.table[k][0] for k in keys]).reshape(
             len(keys), agent.n_actions
         )
@@ -128,11 +139,19 @@ def save_agent(agent: Agent, path: str | os.PathLike) -> Path:
     buffer = io.BytesIO()
     np.savez(buffer, header=encoded, **arrays)
     tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as handle:
-        handle.write(buffer.getvalue())
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as handle:
+            handle.write(buffer.getvalue())
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException as error:
+        # A full disk or a missing folder: no partial file is left, an older model is kept.
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        if isinstance(error, OSError):
+            raise OSError(error.errno, error.strerror or str(error), str(path)) from error
+        raise
     return path
 
 
@@ -143,22 +162,47 @@ def _read(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     if not path.is_file():
         raise ModelFileError(f"model file {str(path)!r} does not exist")
     try:
+        # Every member's CRC first: numpy reads only the bytes its .npy header asks for, so a
+        # flipped header length would otherwise give shifted data without any CRC check.
+        with zipfile.ZipFile(path) as archive:
+            damaged = archive.testzip()
+        if damaged is not None:
+            raise ModelFileError(
+                f"{str(path)!r} is corrupt: its entry {damaged!r} fails the archive's CRC check"
+            )
         with np.load(path, allow_pickle=False) as archive:
             arrays = {name: archive[name] for name in archive.files}
+    except ModelFileError:
+        raise
     except ValueError as error:
-        # numpy refuses object arrays without pickle: the file wants to run code.
-        raise ModelFileError(
-            f"{str(path)!r} is not a flfalcon model file: it holds pickled objects, which are "
-            "never loaded"
-        ) from error
-    except (OSError, EOFError, zipfile.BadZipFile, KeyError) as error:
+        if "allow_pickle" in str(error):
+            # numpy refuses object arrays without pickle: the file wants to run code.
+            raise ModelFileError(
+                f"{str(path)!r} is not a flfalcon model file: it holds pickled objects, which "
+                "are never loaded"
+            ) from error
         raise ModelFileError(
             f"{str(path)!r} is not a readable flfalcon model file (a .npz archive): {error}"
+        ) from error
+    except Exception as error:
+        # A damaged archive can fail anywhere in zipfile or numpy's .npy parser, with
+        # BadZipFile, EOFError, OSError, but also NotImplementedError (a "compression method"),
+        # RuntimeError ("encrypted") or tokenize errors from the .npy header.
+        raise ModelFileError(
+            f"{str(path)!r} is not a readable flfalcon model file (a .npz archive): "
+            f"{type(error).__name__}: {error}"
         ) from error
     if "header" not in arrays:
         raise ModelFileError(
             f"{str(path)!r} is an .npz archive but not a flfalcon model file: no 'header' "
             f"entry (found {sorted(arrays)})"
+        )
+    # numpy hands back a member that is not in .npy format as raw bytes (never unpickled).
+    not_arrays = sorted(name for name, value in arrays.items() if not isinstance(value, np.ndarray))
+    if not_arrays:
+        raise ModelFileError(
+            f"{str(path)!r} is not a flfalcon model file: its entries {not_arrays} are not "
+            ".npy arrays"
         )
     raw = arrays.pop("header")
     if raw.dtype != np.uint8 or raw.ndim != 1:
@@ -174,9 +218,10 @@ def _read(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
             if isinstance(header, dict)
             else f"{str(path)!r} has a malformed header"
         )
-    if header.get("format_version") != FORMAT_VERSION:
+    version = header.get("format_version")
+    if type(version) is not int or version != FORMAT_VERSION:
         raise ModelFileError(
-            f"{str(path)!r} has model format version {header.get('format_version')!r}; this "
+            f"{str(path)!r} has model format version {version!r}; this "
             f"flfalcon reads version {FORMAT_VERSION}"
         )
     return header, arrays
@@ -196,17 +241,80 @@ def load_agent(path: str | os.PathLike) -> Agent:
         return _build(header, arrays, path)
     except ModelFileError:
         raise
-    except (KeyError, TypeError, ValueError) as error:
-        raise ModelFileError(f"{str(path)!r} is inconsistent: {error}") from error
+    except Exception as error:  # KeyError, TypeError, ValueError, OverflowError, ...
+        detail = f"missing entry {error}" if isinstance(error, KeyError) else str(error)
+        raise ModelFileError(f"{str(path)!r} is inconsistent: {detail}") from error
+
+
+def _integer(header: dict[str, Any], name: str, low: int = 0) -> int:
+    value = header[name]
+    if type(value) is not int or value < low:
+        raise ValueError(f"header entry {name!r} must be an integer >= {low}, got {value!r}")
+    return value
+
+
+def _unit(value: Any, name: str) -> float:
+    if type(value) not in (int, float) or not 0.0 <= value <= 1.0:
+        raise ValueError(f"header entry {name!r} must be a number in [0, 1], got {value!r}")
+    return float(value)
+
+
+def _check_header(header: dict[str, Any]) -> None:
+    """The entries every kind of agent has: types and ranges, before anything is built.
+
+    A bad entry raises ``ValueError``; :func:`load_agent` makes it a ``ModelFileError``
+    naming the file.
+    """
+    for name, kind in (("observation_space", dict), ("rng_state", dict)):
+        if not isinstance(header.get(name), kind):
+            raise ValueError(
+                f"header entry {name!r} must be a JSON object, got {header.get(name)!r}"
+            )
+    if header.get("kind") in ("falcon", "q-learning") and not isinstance(
+        header.get("config"), dict
+    ):
+        raise ValueError(
+            f"header entry 'config' must be a JSON object, got {header.get('config')!r}"
+        )
+    _integer(header, "n_actions", low=1)
+    _integer(header, "seed")
+    if "trials_done" in header:
+        _integer(header, "trials_done")
+    if "epsilon" in header:
+        _unit(header["epsilon"], "epsilon")
+    preset = header.get("preset")
+    if preset is not None and not isinstance(preset, str):
+        raise ValueError(f"header entry 'preset' must be a string or null, got {preset!r}")
+    spec = header.get("env_spec")
+    if spec is not None and not (
+        isinstance(spec, dict)
+        and isinstance(spec.get("id"), str)
+        and isinstance(spec.get("kwargs", {}), dict)
+    ):
+        raise ValueError(
+            'header entry \'env_spec\' must be null or {"id": str, "kwargs": {...}}, got '
+            f"{spec!r}"
+        )
 
 
 def _build(header: dict[str, Any], arrays: dict[str, np.ndarray], path: Path) -> Agent:
     kind = header.get("kind")
+    _check_header(header)
     observation_space = _space_from_json(header["observation_space"])
-    action_space = gym.spaces.Discrete(int(header["n_actions"]))
-    seed = int(header["seed"])
+    action_space = gym.spaces.Discrete(header["n_actions"])
+    seed = header["seed"]
     if kind == "falcon":
         config = FalconConfig.from_dict(header["config"])
+        labels = header.get("observation_labels")
+        size = int(np.prod(observation_space.shape)) if observation_space.shape else None
+        if labels is not None and not (
+            isinstance(labels, list)
+            and len(labels) == size
+            and all(isinstance(label, str) for label in labels)
+        ):
+            raise ValueError(
+                f"header entry 'observation_labels' must be null or {size} strings, got {labels!r}"
+            )
         agent: Agent = FalconAgent(
             observation_space,
             action_space,
@@ -222,32 +330,52 @@ def _build(header: dict[str, Any], arrays: dict[str, np.ndarray], path: Path) ->
                 f"{str(path)!r}: templates have shape {arrays['templates'].shape}, the "
                 f"configuration needs (n, {expected})"
             )
+        if np.any(np.asarray(arrays["confidence"]) > 1.0):  # NaN is refused by set_state
+            raise ModelFileError(f"{str(path)!r}: node confidences must lie in [0, 1]")
         agent.network.set_state(arrays["templates"], arrays["confidence"], arrays["age"])
-        agent._epsilon = float(header["epsilon"])
-        agent._reward_vigilance = float(header["reward_vigilance"])
-        good, bad = header["qpolar"]
-        agent.qpolar = QPolarState(float(good), float(bad))
+        agent._epsilon = _unit(header["epsilon"], "epsilon")
+        agent._reward_vigilance = _unit(header["reward_vigilance"], "reward_vigilance")
+        qpolar = header["qpolar"]
+        if not isinstance(qpolar, list) or len(qpolar) != 2:
+            raise ValueError(f"header entry 'qpolar' must be [good, bad], got {qpolar!r}")
+        good, bad = _unit(qpolar[0], "qpolar"), _unit(qpolar[1], "qpolar")
+        if bad > good:  # QPolar keeps Q_b below Q_g
+            raise ValueError(f"header entry 'qpolar' has Q_b = {bad} above Q_g = {good}")
+        agent.qpolar = QPolarState(good, bad)
     elif kind == "q-learning":
         config = QLearningConfig.from_dict(header["config"])
         agent = QLearningAgent(observation_space, action_space, config, seed)
         _require(arrays, ("state_keys", "q_values", "learned"), path)
         keys, q, learned = arrays["state_keys"], arrays["q_values"], arrays["learned"]
-        n = keys.shape[0]
+        n = keys.shape[0] if keys.ndim else 0
+        width = _key_width(observation_space)
+        if keys.dtype != np.uint8 or keys.ndim != 2 or (n and keys.shape[1] != width):
+            raise ModelFileError(
+                f"{str(path)!r}: state_keys must be uint8 of shape (n, {width}), got "
+                f"{keys.dtype} {keys.shape}"
+            )
         if q.shape != (n, agent.n_actions) or learned.shape != (n, agent.n_actions):
             raise ModelFileError(f"{str(path)!r}: Q table arrays have inconsistent shapes")
+        if q.dtype.kind not in "iuf" or learned.dtype != bool:
+            raise ModelFileError(
+                f"{str(path)!r}: q_values must be numbers and learned booleans, got "
+                f"{q.dtype} and {learned.dtype}"
+            )
         if not np.all(np.isfinite(q)):
             raise ModelFileError(f"{str(path)!r}: Q table holds NaN or inf")
         agent.table = {
             keys[i].tobytes(): (q[i].astype(float), learned[i].astype(bool)) for i in range(n)
         }
+        if len(agent.table) != n:
+            raise ModelFileError(f"{str(path)!r}: state_keys holds duplicate states")
         agent._entries = int(learned.sum())
-        agent._epsilon = float(header["epsilon"])
+        agent._epsilon = _unit(header["epsilon"], "epsilon")
     elif kind == "monte-carlo":
         agent = RandomAgent(observation_space, action_space, seed)
     else:
         raise ModelFileError(f"{str(path)!r} holds an unknown agent kind {kind!r}")
     agent.preset = header.get("preset")
     agent.env_spec = header.get("env_spec")
-    agent._trials_done = int(header.get("trials_done", 0))
+    agent._trials_done = header.get("trials_done", 0)
     _set_rng_state(agent, header["rng_state"])
     return agent

@@ -135,7 +135,7 @@ PRESETS = tuple(PRESET_TABLE)
 
 
 def get_preset(name: str) -> Preset:
-    if name not in PRESET_TABLE:
+    if not isinstance(name, str) or name not in PRESET_TABLE:
         raise ValueError(f"unknown preset {name!r}; expected one of {', '.join(PRESETS)}")
     return PRESET_TABLE[name]
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -524,8 +525,12 @@ class MinefieldEnv(gym.Env):
 
     def _parse_options(self, options: dict[str, Any] | None) -> dict[str, Any]:
         """Validate reset options one by one; return cells as indices, ``None`` values dropped."""
-        if not options:
+        if options is None:
             return {}
+        if not isinstance(options, Mapping):
+            raise ValueError(
+                f"options must be a dict with any of {sorted(_OPTION_KEYS)}, got {options!r}"
+            )
         unknown = set(options) - _OPTION_KEYS
         if unknown:
             raise ValueError(

@@ -42,6 +42,10 @@ __all__ = [
 
 #: Seconds between two progress messages of one worker.
 PROGRESS_INTERVAL = 0.25
+#: How often Ray reruns a task whose worker died (a crash, an OOM kill, a lost node). A task is
+#: a pure function of its seeds, so a rerun gives the same bytes. An exception raised by the
+#: run itself is not retried: it would only happen again.
+RAY_MAX_RETRIES = 3
 
 
 class BackendUnavailable(RuntimeError):
@@ -378,7 +382,9 @@ class RayBackend:
         started = self._init(ray)
         refs: dict[Any, Task] = {}
         try:
-            remote_task = ray.remote(num_cpus=1, max_retries=0)(_ray_task)
+            remote_task = ray.remote(
+                num_cpus=1, max_retries=RAY_MAX_RETRIES, retry_exceptions=False
+            )(_ray_task)
             counter = ray.remote(num_cpus=0)(_ProgressCounter).remote()
             todo = list(tasks)
             limit = self.workers or len(todo)

@@ -15,6 +15,7 @@ directory and
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import platform
 import sys
@@ -423,6 +424,12 @@ def run_experiment(
         manifest["status"], manifest["updated"] = "failed", _now()
         manifest["error"] = str(e)
         write_manifest(out, manifest)
+        raise
+    except OSError as e:  # e.g. a full disk: the complete runs stay, a rerun resumes
+        manifest["status"], manifest["updated"] = "failed", _now()
+        manifest["error"] = str(e)
+        with contextlib.suppress(OSError):  # the disk may still be full
+            write_manifest(out, manifest)
         raise
     finally:
         if bar is not None:
