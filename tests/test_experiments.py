@@ -446,3 +446,14 @@ def _toml(data: dict) -> str:
         lines.append("[summary]")
         lines += [f"{k} = {value(v)}" for k, v in data["summary"].items()]
     return "\n".join(lines) + "\n"
+
+
+def test_atomic_write_gives_the_usual_file_permissions(tmp_path):
+    # mkstemp creates 0600 files; results must be readable like any other file the user makes.
+    umask = os.umask(0)
+    os.umask(umask)
+    target = tmp_path / "out.csv"
+    atomic_write(target, "a,b\n")
+    assert target.read_text() == "a,b\n"
+    if os.name == "posix":
+        assert target.stat().st_mode & 0o777 == 0o666 & ~umask

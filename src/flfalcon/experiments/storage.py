@@ -43,6 +43,15 @@ __all__ = [
 
 MANIFEST = "manifest.json"
 _TMP_PREFIX = ".tmp-"
+
+
+def _default_file_mode() -> int:
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
+_FILE_MODE = _default_file_mode()
 _INT_FIELDS = ("trial", "steps", "code_population")
 _FLOAT_FIELDS = ("episode_return", "exploitation_rate", "epsilon", "reward_vigilance")
 
@@ -72,6 +81,9 @@ def atomic_write(path: str | Path, data: bytes | str) -> None:
     except OSError as error:
         raise OSError(error.errno, error.strerror or str(error), str(path)) from error
     try:
+        # mkstemp makes the file private (0600); results should get the usual permissions.
+        if hasattr(os, "fchmod"):  # POSIX
+            os.fchmod(fd, _FILE_MODE)
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
