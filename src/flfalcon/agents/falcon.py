@@ -185,7 +185,7 @@ class FalconAgent(Agent):
         entry = self._cache.get(key)
         if entry is None:
             x = self.encoder.encode(obs)
-            if len(self._cache) >= 3:  # a step needs s and s' only
+            if len(self._cache) >= 2:  # a step needs s and s' only
                 del self._cache[next(iter(self._cache))]
             entry = (x, float(norm(x)), None)
         x, state_norm, overlap = entry

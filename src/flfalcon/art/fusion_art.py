@@ -189,6 +189,7 @@ class FusionART:
         self._alpha_list = self.choice_parameters.tolist()
         self._gamma_list = self.contributions.tolist()
         self._choice_masks: dict[tuple, np.ndarray] = {}
+        self._uncommitted_memo: dict[tuple, float] = {}
         # One learning rate per template column, so a rule updates all fields in one call.
         self._column_rates = np.repeat(self.learning_rates, sizes)
         self._learn = LEARNING_RULES[learning_rule]
@@ -435,15 +436,23 @@ class FusionART:
         )
 
     def _uncommitted_choice(self, input_norm, fields) -> float:
-        # Plain floats: the same IEEE arithmetic as numpy scalars, at a fraction of the cost.
-        return float(
-            choice_function(
-                [float(input_norm[k]) for k in fields],
-                [self._size_list[k] for k in fields],
-                [self._alpha_list[k] for k in fields],
-                [self._gamma_list[k] for k in fields],
+        # A pure function of a few floats that every search needs: memoized. Plain floats give
+        # the same IEEE arithmetic as numpy scalars at a fraction of the cost.
+        key = (*(float(v) for v in input_norm), *(int(k) for k in fields))
+        value = self._uncommitted_memo.get(key)
+        if value is None:
+            value = float(
+                choice_function(
+                    [float(input_norm[k]) for k in fields],
+                    [self._size_list[k] for k in fields],
+                    [self._alpha_list[k] for k in fields],
+                    [self._gamma_list[k] for k in fields],
+                )
             )
-        )
+            if len(self._uncommitted_memo) > 4096:
+                self._uncommitted_memo.clear()
+            self._uncommitted_memo[key] = value
+        return value
 
     # ------------------------------------------------------------------ search
 
@@ -519,7 +528,10 @@ class FusionART:
         and only walks a sorted list when several such jumps fail in a row.
         """
         n = self._n
-        rows = max(np.ndim(o) == 2 and np.shape(o)[0] for o in overlaps) or 1
+        rows = 1
+        for overlap in overlaps:
+            if overlap.ndim == 2:
+                rows = overlap.shape[0]
         if self._kernel is not None and n:
             return self._search_compiled(
                 overlaps, input_norms, vigilances, choice_fields, allow_perfect_mismatch, rows
