@@ -10,6 +10,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 
+from flfalcon.envs.grid import coerce_action, is_int, parse_cell, sector
 from flfalcon.envs.rendering import (
     COMPASS_ARROWS,
     COMPASS_NAMES,
@@ -48,26 +49,6 @@ BEARING_SLICE = slice(N_SONARS, OBSERVATION_SIZE)
 LAYOUTS = ("per_run", "per_trial")
 
 _OPTION_KEYS = frozenset({"mines", "target", "start", "heading"})
-
-
-def _is_int(value: Any) -> bool:
-    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
-
-
-def _sector(dx: int, dy: int) -> int:
-    """Compass sector (0 = N, clockwise) of the offset ``(dx, dy)`` from its signs; y grows south.
-
-    The offset (0, 0) -- the vehicle on the target -- has no sector; the caller handles it.
-    """
-    if dy < 0:
-        return 0 if dx == 0 else (1 if dx > 0 else 7)
-    if dy > 0:
-        return 4 if dx == 0 else (3 if dx > 0 else 5)
-    if dx > 0:
-        return 2
-    if dx < 0:
-        return 6
-    return 0
 
 
 class MinefieldEnv(gym.Env):
@@ -231,16 +212,16 @@ class MinefieldEnv(gym.Env):
         layout: str = "per_run",
         render_mode: str | None = None,
     ) -> None:
-        if not _is_int(size) or size < 2:
+        if not is_int(size) or size < 2:
             raise ValueError(f"size must be an integer >= 2, got {size!r}")
         size = int(size)
         n_cells = size * size
-        if not _is_int(n_mines) or not 0 <= n_mines <= n_cells - 2:
+        if not is_int(n_mines) or not 0 <= n_mines <= n_cells - 2:
             raise ValueError(
                 f"n_mines must be an integer from 0 to {n_cells - 2} on a {size}x{size} grid "
                 f"(one cell each for the target and a vacant start), got {n_mines!r}"
             )
-        if not _is_int(max_steps) or max_steps < 1:
+        if not is_int(max_steps) or max_steps < 1:
             raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
         if layout not in LAYOUTS:
             raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
@@ -389,7 +370,7 @@ class MinefieldEnv(gym.Env):
         if self._done:
             raise ResetNeeded("the trial has ended (or never began): call reset() first")
         if action.__class__ is not int or not 0 <= action < N_ACTIONS:
-            action = self._coerce_action(action)
+            action = coerce_action(action, N_ACTIONS)
         heading = (self._heading + action + 6) & 7  # turn by action - 2 eighths of a circle
         cell = self._next_cell[self._cell * 8 + heading]
         if cell < 0:  # invalid: turn but stay
@@ -453,14 +434,6 @@ class MinefieldEnv(gym.Env):
 
     # ------------------------------------------------------------------ internals
 
-    def _coerce_action(self, action: Any) -> int:
-        """Slow path of step(): accept numpy integers and 0-d integer arrays, reject the rest."""
-        if isinstance(action, np.ndarray) and action.shape == () and action.dtype.kind in "iu":
-            action = action.item()
-        if _is_int(action) and 0 <= action < N_ACTIONS:
-            return int(action)
-        raise ValueError(f"action must be an integer in 0..{N_ACTIONS - 1}, got {action!r}")
-
     def _observation(self, cell: int, heading: int) -> np.ndarray:
         row = self._obs_cache[cell * 8 + heading]
         if row is None:
@@ -487,7 +460,7 @@ class MinefieldEnv(gym.Env):
         x, y = self._xy[cell]
         tx, ty = self._target_xy
         # On the target there is no direction: index 0 [choice].
-        bearing = 0 if (x, y) == (tx, ty) else (_sector(tx - x, ty - y) - heading) & 7
+        bearing = 0 if (x, y) == (tx, ty) else (sector(tx - x, ty - y) - heading) & 7
         values[N_SONARS + bearing] = 1.0
         row = np.array(values, dtype=np.float32)
         row.flags.writeable = False
@@ -507,21 +480,8 @@ class MinefieldEnv(gym.Env):
         self._obs_cache = [None] * (n_cells * 8)
         self._sonar_cache = [0.0] * (n_cells * 8)  # 0.0 = not yet computed
 
-    def _parse_cell(self, name: str, value: Any) -> int:
-        """Validate an ``(x, y)`` option and return its cell index."""
-        try:
-            x, y = value
-        except (TypeError, ValueError):
-            raise ValueError(f"{name} must be an (x, y) pair of integers, got {value!r}") from None
-        if not (_is_int(x) and _is_int(y)):
-            raise ValueError(f"{name} must be an (x, y) pair of integers, got {value!r}")
-        x, y = int(x), int(y)
-        if not (0 <= x < self.size and 0 <= y < self.size):
-            raise ValueError(
-                f"{name} {(x, y)} is off the {self.size}x{self.size} grid "
-                f"(x and y must be in 0..{self.size - 1})"
-            )
-        return y * self.size + x
+    def _cell_option(self, name: str, value: Any) -> int:
+        return parse_cell(name, value, self.size, "grid")
 
     def _parse_options(self, options: dict[str, Any] | None) -> dict[str, Any]:
         """Validate reset options one by one; return cells as indices, ``None`` values dropped."""
@@ -550,17 +510,17 @@ class MinefieldEnv(gym.Env):
                     f"too many mines: {len(raw)} given, a {self.size}x{self.size} grid holds at "
                     f"most {limit} (one cell each for the target and a vacant start)"
                 )
-            cells = [self._parse_cell(f"mine #{i}", m) for i, m in enumerate(raw)]
+            cells = [self._cell_option(f"mine #{i}", m) for i, m in enumerate(raw)]
             if len(set(cells)) != len(cells):
                 dupes = sorted({self._xy[c] for c in cells if cells.count(c) > 1})
                 raise ValueError(f"duplicate mines at {dupes}")
             given["mines"] = frozenset(cells)
         for key in ("target", "start"):
             if options.get(key) is not None:
-                given[key] = self._parse_cell(key, options[key])
+                given[key] = self._cell_option(key, options[key])
         heading = options.get("heading")
         if heading is not None:
-            if not _is_int(heading) or not 0 <= heading < 8:
+            if not is_int(heading) or not 0 <= heading < 8:
                 raise ValueError(f"heading must be an integer in 0..7 (0 = N), got {heading!r}")
             given["heading"] = int(heading)
         return given

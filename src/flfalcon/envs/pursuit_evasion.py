@@ -9,6 +9,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 
+from flfalcon.envs.grid import coerce_action, is_int, parse_cell, sector
 from flfalcon.envs.rendering import (
     COMPASS_NAMES,
     COMPASS_STEPS,
@@ -83,26 +84,6 @@ OBSERVATION_LABELS: tuple[str, ...] = (
 OUTCOMES = ("success", "eliminated", "overstayed")
 
 _OPTION_KEYS = frozenset({"blue", "red", "safe_areas"})
-
-
-def _is_int(value: Any) -> bool:
-    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
-
-
-def _sector(dx: int, dy: int) -> int:
-    """Compass sector (0 = N, clockwise) of the offset ``(dx, dy)`` from its signs; y grows south.
-
-    The offset (0, 0) has no sector and reads as 0 (N); the caller decides what it means.
-    """
-    if dy < 0:
-        return 0 if dx == 0 else (1 if dx > 0 else 7)
-    if dy > 0:
-        return 4 if dx == 0 else (3 if dx > 0 else 5)
-    if dx > 0:
-        return 2
-    if dx < 0:
-        return 6
-    return 0
 
 
 def default_safe_areas(size: int) -> tuple[tuple[int, int, int, int], ...]:
@@ -339,16 +320,16 @@ class PursuitEvasionEnv(gym.Env):
         safe_areas: Any = None,
         render_mode: str | None = None,
     ) -> None:
-        if not _is_int(size) or size < 4:
+        if not is_int(size) or size < 4:
             raise ValueError(f"size must be an integer >= 4, got {size!r}")
         size = int(size)
-        if not _is_int(mission_steps) or mission_steps < 1:
+        if not is_int(mission_steps) or mission_steps < 1:
             raise ValueError(f"mission_steps must be an integer >= 1, got {mission_steps!r}")
-        if not _is_int(max_shelter_steps) or max_shelter_steps < 1:
+        if not is_int(max_shelter_steps) or max_shelter_steps < 1:
             raise ValueError(
                 f"max_shelter_steps must be an integer >= 1, got {max_shelter_steps!r}"
             )
-        if not _is_int(min_start_range) or not 1 <= min_start_range <= size // 2:
+        if not is_int(min_start_range) or not 1 <= min_start_range <= size // 2:
             raise ValueError(
                 f"min_start_range must be an integer from 1 to {size // 2} on a {size}x{size} "
                 f"arena, got {min_start_range!r}"
@@ -499,7 +480,7 @@ class PursuitEvasionEnv(gym.Env):
         if self._done:
             raise ResetNeeded("the mission has ended (or never began): call reset() first")
         if action.__class__ is not int or not 0 <= action < N_ACTIONS:
-            action = self._coerce_action(action)
+            action = coerce_action(action, N_ACTIONS)
         blue, red = self._blue, self._red
         moved = self._next_cell[blue * 8 + action]
         if moved >= 0:  # an invalid move bumps the edge: Blue stays put
@@ -590,7 +571,7 @@ class PursuitEvasionEnv(gym.Env):
         values = [0.0] * OBSERVATION_SIZE
         bx, by = self._xy[blue]
         rx, ry = self._xy[red]
-        bearing = _sector(rx - bx, ry - by)
+        bearing = sector(rx - bx, ry - by)
         values[bearing] = 1.0
         values[ENEMY_RANGE_INDEX] = max(abs(rx - bx), abs(ry - by)) * self._range_scale
         for a in (0, 1):
@@ -661,7 +642,7 @@ class PursuitEvasionEnv(gym.Env):
                     self._area_of[cell] = a
                     bearing_a.append(INSIDE)
                 else:
-                    bearing_a.append(_sector(dx, dy))
+                    bearing_a.append(sector(dx, dy))
                 range_a.append(max(abs(dx), abs(dy)))
             bearings.append(bearing_a)
             ranges.append(range_a)
@@ -680,30 +661,6 @@ class PursuitEvasionEnv(gym.Env):
 
     # ------------------------------------------------------------------ validation
 
-    def _coerce_action(self, action: Any) -> int:
-        """Slow path of step(): accept numpy integers and 0-d integer arrays, reject the rest."""
-        if isinstance(action, np.ndarray) and action.shape == () and action.dtype.kind in "iu":
-            action = action.item()
-        if _is_int(action) and 0 <= action < N_ACTIONS:
-            return int(action)
-        raise ValueError(f"action must be an integer in 0..{N_ACTIONS - 1}, got {action!r}")
-
-    def _parse_cell(self, name: str, value: Any) -> int:
-        """Validate an ``(x, y)`` option and return its cell index."""
-        try:
-            x, y = value
-        except (TypeError, ValueError):
-            raise ValueError(f"{name} must be an (x, y) pair of integers, got {value!r}") from None
-        if not (_is_int(x) and _is_int(y)):
-            raise ValueError(f"{name} must be an (x, y) pair of integers, got {value!r}")
-        x, y = int(x), int(y)
-        if not (0 <= x < self.size and 0 <= y < self.size):
-            raise ValueError(
-                f"{name} {(x, y)} is off the {self.size}x{self.size} arena "
-                f"(x and y must be in 0..{self.size - 1})"
-            )
-        return y * self.size + x
-
     def _parse_areas(self, name: str, value: Any) -> tuple[tuple[int, int, int, int], ...]:
         """Validate two ``(x, y, width, height)`` rectangles inside the arena, not overlapping."""
         try:
@@ -716,7 +673,7 @@ class PursuitEvasionEnv(gym.Env):
             raise ValueError(f"{name} must hold exactly two safe areas, got {len(raw)}")
         areas = []
         for i, area in enumerate(raw):
-            if len(area) != 4 or not all(_is_int(v) for v in area):
+            if len(area) != 4 or not all(is_int(v) for v in area):
                 raise ValueError(
                     f"safe area #{i} must be (x, y, width, height) integers, got {area!r}"
                 )
@@ -738,6 +695,9 @@ class PursuitEvasionEnv(gym.Env):
             )
         return tuple(areas)
 
+    def _cell_option(self, name: str, value: Any) -> int:
+        return parse_cell(name, value, self.size, "arena")
+
     def _parse_options(self, options: dict[str, Any] | None) -> dict[str, Any]:
         """Validate reset options one by one; return cells as indices, ``None`` values dropped."""
         if not options:
@@ -752,7 +712,7 @@ class PursuitEvasionEnv(gym.Env):
             given["safe_areas"] = self._parse_areas("safe_areas", options["safe_areas"])
         for key in ("blue", "red"):
             if options.get(key) is not None:
-                given[key] = self._parse_cell(key, options[key])
+                given[key] = self._cell_option(key, options[key])
         return given
 
     # ------------------------------------------------------------------ rendering

@@ -1,0 +1,56 @@
+"""Grid helpers the two domains share: compass sectors, and checks of actions and cells.
+
+Cells are ``(x, y)`` with x the column (east +) and y the row (south +), so north is -y.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+
+def is_int(value: Any) -> bool:
+    """An integer, Python or numpy, that is not a bool."""
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def sector(dx: int, dy: int) -> int:
+    """Compass sector (0 = N, clockwise) of the offset ``(dx, dy)`` from its signs; y grows south.
+
+    The offset (0, 0) has no sector and reads as 0 (N); the caller decides what it means.
+    """
+    if dy < 0:
+        return 0 if dx == 0 else (1 if dx > 0 else 7)
+    if dy > 0:
+        return 4 if dx == 0 else (3 if dx > 0 else 5)
+    if dx > 0:
+        return 2
+    if dx < 0:
+        return 6
+    return 0
+
+
+def coerce_action(action: Any, n_actions: int) -> int:
+    """Slow path of ``step()``: accept numpy integers and 0-d integer arrays, reject the rest."""
+    if isinstance(action, np.ndarray) and action.shape == () and action.dtype.kind in "iu":
+        action = action.item()
+    if is_int(action) and 0 <= action < n_actions:
+        return int(action)
+    raise ValueError(f"action must be an integer in 0..{n_actions - 1}, got {action!r}")
+
+
+def parse_cell(name: str, value: Any, size: int, surface: str = "grid") -> int:
+    """Validate an ``(x, y)`` option on a ``size`` x ``size`` ``surface``; return its cell index."""
+    try:
+        x, y = value
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be an (x, y) pair of integers, got {value!r}") from None
+    if not (is_int(x) and is_int(y)):
+        raise ValueError(f"{name} must be an (x, y) pair of integers, got {value!r}")
+    x, y = int(x), int(y)
+    if not (0 <= x < size and 0 <= y < size):
+        raise ValueError(
+            f"{name} {(x, y)} is off the {size}x{size} {surface} (x and y must be in 0..{size - 1})"
+        )
+    return y * size + x
