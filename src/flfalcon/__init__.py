@@ -11,6 +11,8 @@ Layers, each depending only on those above it in this list:
 - :mod:`flfalcon.envs`         -- the paper's domains as Gymnasium environments
 - :mod:`flfalcon.experiments`  -- the experiment runner behind ``flfalcon reproduce``
 - :mod:`flfalcon.cli`          -- the ``flfalcon`` command
+
+:mod:`flfalcon.files` (atomic writes) sits below them all.
 """
 
 from flfalcon.agents import (

@@ -9,7 +9,6 @@ loading never runs code.
 
 from __future__ import annotations
 
-import contextlib
 import io
 import json
 import os
@@ -24,6 +23,7 @@ from flfalcon.agents.base import Agent
 from flfalcon.agents.baselines import QLearningAgent, QLearningConfig, RandomAgent
 from flfalcon.agents.config import FalconConfig
 from flfalcon.agents.falcon import FalconAgent
+from flfalcon.files import atomic_write
 from flfalcon.rules import QPolarState
 
 FORMAT_NAME = "flfalcon-agent"
@@ -138,20 +138,8 @@ def save_agent(agent: Agent, path: str | os.PathLike) -> Path:
     encoded = np.frombuffer(json.dumps(header, sort_keys=True).encode("utf-8"), dtype=np.uint8)
     buffer = io.BytesIO()
     np.savez(buffer, header=encoded, **arrays)
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        with open(tmp, "wb") as handle:
-            handle.write(buffer.getvalue())
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException as error:
-        # A full disk or a missing folder: no partial file is left, an older model is kept.
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        if isinstance(error, OSError):
-            raise OSError(error.errno, error.strerror or str(error), str(path)) from error
-        raise
+    # A full disk or a missing folder raises an OSError naming the file; an older model is kept.
+    atomic_write(path, buffer.getvalue(), make_parents=False)
     return path
 
 

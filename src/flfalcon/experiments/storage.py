@@ -21,8 +21,6 @@ import csv
 import io
 import json
 import math
-import os
-import tempfile
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -30,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from flfalcon.agents.base import TRIAL_FIELDS, TrialRecord
+from flfalcon.files import TMP_PREFIX, atomic_write
 
 __all__ = [
     "MANIFEST",
@@ -42,16 +41,7 @@ __all__ = [
 ]
 
 MANIFEST = "manifest.json"
-_TMP_PREFIX = ".tmp-"
 
-
-def _default_file_mode() -> int:
-    umask = os.umask(0)
-    os.umask(umask)
-    return 0o666 & ~umask
-
-
-_FILE_MODE = _default_file_mode()
 _INT_FIELDS = ("trial", "steps", "code_population")
 _FLOAT_FIELDS = ("episode_return", "exploitation_rate", "epsilon", "reward_vigilance")
 
@@ -60,49 +50,11 @@ def run_path(out: Path, label: str, run: int) -> Path:
     return Path(out) / "runs" / label / f"run-{run}.csv"
 
 
-def _fsync_dir(folder: Path) -> None:
-    # Makes the rename itself durable; not possible (nor needed) on every platform.
-    with contextlib.suppress(OSError):
-        fd = os.open(folder, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-
-
-def atomic_write(path: str | Path, data: bytes | str) -> None:
-    """Write ``data`` to ``path`` atomically: temp file in the same folder, fsync, os.replace."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if isinstance(data, str):
-        data = data.encode("utf-8")
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f"{_TMP_PREFIX}{path.name}.", dir=path.parent)
-    except OSError as error:
-        raise OSError(error.errno, error.strerror or str(error), str(path)) from error
-    try:
-        # mkstemp makes the file private (0600); results should get the usual permissions.
-        if hasattr(os, "fchmod"):  # POSIX
-            os.fchmod(fd, _FILE_MODE)
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException as error:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        if isinstance(error, OSError):  # e.g. a full disk: say which file it was
-            raise OSError(error.errno, error.strerror or str(error), str(path)) from error
-        raise
-    _fsync_dir(path.parent)
-
-
 def remove_stale_temporaries(folder: Path) -> None:
     """Delete temp files a killed process left behind (they never replaced a real file)."""
     if not folder.exists():
         return
-    for p in folder.rglob(f"{_TMP_PREFIX}*"):
+    for p in folder.rglob(f"{TMP_PREFIX}*"):
         with contextlib.suppress(OSError):
             p.unlink()
 

@@ -1,0 +1,69 @@
+"""Writing files so that a crash or a full disk never leaves a partial one.
+
+The bottom of the package: agents use it for model files, experiments for run CSVs and
+manifests. A file is written to a temporary file in the same folder, flushed to disk (fsync)
+and moved over the target with ``os.replace``, which is atomic on POSIX and Windows: a reader
+sees the old file or the new one, never a mix.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from pathlib import Path
+
+#: Temporary files start with this; a folder's leftovers from a killed process can be removed.
+TMP_PREFIX = ".tmp-"
+
+
+def _default_file_mode() -> int:
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
+_FILE_MODE = _default_file_mode()
+
+
+def _fsync_dir(folder: Path) -> None:
+    # Makes the rename itself durable; not possible (nor needed) on every platform.
+    with contextlib.suppress(OSError):
+        fd = os.open(folder, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def atomic_write(path: str | Path, data: bytes | str, *, make_parents: bool = True) -> None:
+    """Write ``data`` to ``path`` atomically: temp file in the same folder, fsync, os.replace.
+
+    An ``OSError`` (a full disk, a missing folder when ``make_parents`` is false) is raised again
+    naming ``path``, and the temporary file is removed: an older ``path`` is kept as it was.
+    """
+    path = Path(path)
+    if make_parents:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    if isinstance(data, str):
+        data = data.encode("utf-8")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f"{TMP_PREFIX}{path.name}.", dir=path.parent)
+    except OSError as error:
+        raise OSError(error.errno, error.strerror or str(error), str(path)) from error
+    try:
+        # mkstemp makes the file private (0600); results should get the usual permissions.
+        if hasattr(os, "fchmod"):  # POSIX
+            os.fchmod(fd, _FILE_MODE)
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException as error:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        if isinstance(error, OSError):  # e.g. a full disk: say which file it was
+            raise OSError(error.errno, error.strerror or str(error), str(path)) from error
+        raise
+    _fsync_dir(path.parent)
