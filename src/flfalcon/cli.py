@@ -435,10 +435,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="run one of the paper's experiments (a shipped experiment file)",
         description="Run one of the paper's experiments. `reproduce minefield` runs the shipped "
         "file flfalcon/experiments/presets/minefield.toml (Figs. 3 and 4): 9 systems x 20 runs "
-        "x 2,000 trials. Outputs under DIR: manifest.json, runs/<system>/run-<k>.csv, "
-        "summary.csv, summary.md, figures/*.png. Running the same command again resumes.",
+        "x 2,000 trials; `reproduce pursuit` runs pursuit.toml (Figs. 6-8, a reconstruction of "
+        "the domain): 7 systems x 20 runs x 500 trials. Outputs under DIR: manifest.json, "
+        "runs/<system>/run-<k>.csv, summary.csv, summary.md, figures/*.png. Running the same "
+        "command again resumes.",
     )
-    p.add_argument("experiment", metavar="EXPERIMENT", help="a shipped experiment: minefield")
+    from flfalcon.experiments.config import available_experiments
+
+    p.add_argument(
+        "experiment",
+        metavar="EXPERIMENT",
+        help="a shipped experiment: " + ", ".join(available_experiments()),
+    )
     _add_run_options(p)
     p.set_defaults(func=cmd_reproduce)
 
