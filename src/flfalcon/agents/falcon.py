@@ -52,6 +52,8 @@ STATE, ACTION, REWARD = 0, 1, 2
 _STATE_AND_ACTION = np.array([STATE, ACTION])
 _ALL_FIELDS = np.array([STATE, ACTION, REWARD])
 _STATE_ONLY = np.array([STATE])
+# How many encoded observations an agent keeps (about 1 MB for the minefield's 18 values).
+_ENCODED_STATES = 8192
 
 
 @dataclass(frozen=True)
@@ -132,6 +134,7 @@ class FalconAgent(Agent):
         self._dca_norms = (float(self.n_actions), 1.0)
         self._cache: dict[tuple, tuple[np.ndarray, float, np.ndarray]] = {}
         self._one_hot = np.eye(self.n_actions)
+        self._encoded: dict[tuple, tuple[np.ndarray, float]] = {}
 
     # ------------------------------------------------------------------ properties
 
@@ -184,10 +187,19 @@ class FalconAgent(Agent):
             key = None
         entry = self._cache.get(key)
         if entry is None:
-            x = self.encoder.encode(obs)
+            # Observations recur (a fixed minefield has only so many), so their encodings are
+            # kept; the overlaps depend on the network and are not.
+            encoded = self._encoded.get(key)
+            if encoded is None:
+                x = self.encoder.encode(obs)
+                encoded = (x, float(norm(x)))
+                if key is not None:
+                    if len(self._encoded) >= _ENCODED_STATES:
+                        self._encoded.clear()
+                    self._encoded[key] = encoded
             if len(self._cache) >= 2:  # a step needs s and s' only
                 del self._cache[next(iter(self._cache))]
-            entry = (x, float(norm(x)), None)
+            entry = (*encoded, None)
         x, state_norm, overlap = entry
         if overlap is None or overlap.size != self.network.n_nodes:
             overlap = self.network.field_overlap(STATE, x)

@@ -384,6 +384,8 @@ class FusionART:
     def node_field_overlap(self, node: int, field: int, x_field: np.ndarray) -> float:
         """|x^k ∧ w_J^k| of one node, summed as :meth:`field_overlap` sums it."""
         start, stop = self._field_ranges[field]
+        if self._kernel is not None:
+            return kernels.node_field_overlap(self._weights, start, stop, node, x_field)
         values = np.minimum(self._weights[start:stop, node], x_field)
         total = values[0]
         for v in values[1:]:

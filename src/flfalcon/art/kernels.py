@@ -143,5 +143,14 @@ def _field_overlap(weights, start, stop, n, x):
     return out
 
 
+def _node_field_overlap(weights, start, stop, node, x):
+    """|x ∧ w_J| of one field of one node, summed in the order of :func:`_field_overlap`."""
+    total = min(weights[start, node], x[0])
+    for i in range(1, stop - start):
+        total += min(weights[start + i, node], x[i])
+    return total
+
+
 search_rows = njit(cache=True, nogil=True)(_search_rows) if AVAILABLE else None
+node_field_overlap = njit(cache=True, nogil=True)(_node_field_overlap) if AVAILABLE else None
 field_overlap = njit(cache=True, nogil=True)(_field_overlap) if AVAILABLE else None
