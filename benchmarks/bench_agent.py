@@ -133,6 +133,7 @@ import gymnasium as gym
 import numpy as np
 
 import flfalcon
+from _common import fmt_us, parse_sizes
 from flfalcon.art import UNCOMMITTED, norm
 
 PRESET = "fl-falcon-polarizedq"
@@ -544,23 +545,6 @@ def warm_up_artlib(modules, workload, agent) -> None:
 
 
 # ---------------------------------------------------------------------------- report
-
-
-def fmt_us(seconds: float | None) -> str:
-    if seconds is None:
-        return "-"
-    us = seconds * 1e6
-    return f"{us:,.1f}" if us < 1000 else f"{us:,.0f}"
-
-
-def parse_sizes(text: str) -> list[int]:
-    try:
-        sizes = [int(s.replace("_", "")) for s in text.split(",") if s.strip()]
-    except ValueError as error:
-        raise argparse.ArgumentTypeError(f"--sizes takes integers like 100,1000: {error}") from None
-    if not sizes or min(sizes) < 1:
-        raise argparse.ArgumentTypeError("--sizes needs positive integers")
-    return sorted(set(sizes))
 
 
 def parse_kernels(text: str) -> list[str]:

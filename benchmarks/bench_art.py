@@ -96,6 +96,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from _common import fmt_us, parse_sizes
 from flfalcon.art import MATCH_TRACKING_STEP, FusionART
 
 FIELD_SIZES = (18, 5, 2)
@@ -361,23 +362,6 @@ def warm_up_artlib(modules) -> None:
 
 
 # ---------------------------------------------------------------------------- report
-
-
-def fmt_us(seconds: float | None) -> str:
-    if seconds is None:
-        return "-"
-    us = seconds * 1e6
-    return f"{us:,.1f}" if us < 1000 else f"{us:,.0f}"
-
-
-def parse_sizes(text: str) -> list[int]:
-    try:
-        sizes = [int(s.replace("_", "")) for s in text.split(",") if s.strip()]
-    except ValueError as error:
-        raise argparse.ArgumentTypeError(f"--sizes takes integers like 100,1000: {error}") from None
-    if not sizes or min(sizes) < 1:
-        raise argparse.ArgumentTypeError("--sizes needs positive integers")
-    return sorted(set(sizes))
 
 
 def main(argv: list[str] | None = None) -> int:
