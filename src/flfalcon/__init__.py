@@ -12,7 +12,7 @@ Layers, each depending only on those above it in this list:
 - :mod:`flfalcon.experiments`  -- the experiment runner behind ``flfalcon reproduce``
 - :mod:`flfalcon.cli`          -- the ``flfalcon`` command
 
-:mod:`flfalcon.files` (atomic writes) sits below them all.
+:mod:`flfalcon.files` (atomic writes) depends on nothing; agents and experiments use it.
 """
 
 from flfalcon.agents import (
