@@ -3,8 +3,9 @@
 Red's pursuit is deterministic, so the mission is a finite game that backward induction
 solves exactly: V[b, r, c] says whether Blue at cell b, Red at r, after c consecutive steps
 inside a safe area, can survive the remaining steps whatever happens. The script prints, for
-each mission length, (the share of the env's start positions a perfect Blue wins, the number
-of start positions) and the seconds it took.
+each mission length, the completion rate of a perfect Blue over the env's random starts (each
+start weighted by its probability), the plain share of start pairs it wins, the number of start
+pairs, and the seconds it took.
 
     python docs/experiments/pursuit_optimal.py          # the default mission, 11 steps
     python docs/experiments/pursuit_optimal.py 10,11,12
@@ -59,8 +60,17 @@ def solve(N, **kw):
         for r in range(n)
         if not area[b] and not area[r] and env._chebyshev(b, r) >= env.min_start_range
     ]
-    win = np.mean([V[b, r, 0] for b, r in starts])
-    return win, len(starts)
+    # The env draws Blue uniformly, then Red uniformly among the cells far enough from Blue:
+    # a start pair's probability is 1 / (blues * reds for that blue).
+    reds = {}
+    for b, _ in starts:
+        reds[b] = reds.get(b, 0) + 1
+    weighted = sum(V[b, r, 0] / reds[b] for b, r in starts) / len(reds)
+    return {
+        "completion (start probability)": round(float(weighted), 4),
+        "share of start pairs": round(float(np.mean([V[b, r, 0] for b, r in starts])), 4),
+        "start pairs": len(starts),
+    }
 
 
 if __name__ == "__main__":
