@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import os
+import time
 
 
 def fmt_us(seconds: float | None) -> str:
@@ -22,3 +24,17 @@ def parse_sizes(text: str) -> list[int]:
     if not sizes or min(sizes) < 1:
         raise argparse.ArgumentTypeError("--sizes needs positive integers")
     return sorted(set(sizes))
+
+
+def load_average() -> str:
+    """The 1, 5 and 15 minute load averages as ``"a b c"``, or ``""`` where there are none."""
+    load = os.getloadavg() if hasattr(os, "getloadavg") else None
+    return f"{load[0]:.2f} {load[1]:.2f} {load[2]:.2f}" if load else ""
+
+
+def print_end(began: float) -> None:
+    """The closing lines every benchmark prints: the load at the end and the total run time."""
+    load = load_average()
+    if load:
+        print(f"\nload average at end {load}")
+    print(f"total run time {time.perf_counter() - began:.0f} s")

@@ -133,7 +133,7 @@ import gymnasium as gym
 import numpy as np
 
 import flfalcon
-from _common import fmt_us, parse_sizes
+from _common import fmt_us, load_average, parse_sizes, print_end
 from flfalcon.art import UNCOMMITTED, norm
 
 PRESET = "fl-falcon-polarizedq"
@@ -618,10 +618,10 @@ def main(argv: list[str] | None = None) -> int:
     else:
         print()
         print(f"artlib: not timed: {artlib_missing}")
-    load = os.getloadavg() if hasattr(os, "getloadavg") else None
+    load = load_average()
     print(
         f"machine: {platform.platform()}, {platform.machine()}, {os.cpu_count()} CPUs"
-        + (f", load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} at start" if load else "")
+        + (f", load average {load} at start" if load else "")
     )
 
     workload = collect(max(args.sizes), args.seed)
@@ -757,10 +757,7 @@ def main(argv: list[str] | None = None) -> int:
     print("Checks and counts (outside the timed regions):")
     for note in notes:
         print(f"  {note}")
-    load = os.getloadavg() if hasattr(os, "getloadavg") else None
-    if load:
-        print(f"\nload average at end {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
-    print(f"total run time {time.perf_counter() - began:.0f} s")
+    print_end(began)
     return 0
 
 

@@ -96,7 +96,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from _common import fmt_us, parse_sizes
+from _common import fmt_us, load_average, parse_sizes
 from flfalcon.art import MATCH_TRACKING_STEP, FusionART
 
 FIELD_SIZES = (18, 5, 2)
@@ -413,10 +413,10 @@ def main(argv: list[str] | None = None) -> int:
     else:
         print()
         print(f"artlib: not timed: {artlib_missing}")
-    load = os.getloadavg() if hasattr(os, "getloadavg") else None
+    load = load_average()
     print(
         f"machine: {platform.platform()}, {platform.machine()}, {os.cpu_count()} CPUs"
-        + (f", load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}" if load else "")
+        + (f", load average {load}" if load else "")
     )
     print(
         f"fields {FIELD_SIZES}, rho {VIGILANCES}, alpha {ALPHA}, beta {BETA}, "

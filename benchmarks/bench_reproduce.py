@@ -55,6 +55,7 @@ from pathlib import Path
 import numpy as np
 
 import flfalcon
+from _common import load_average, print_end
 from flfalcon.agents import PRESET_TABLE
 from flfalcon.experiments import experiment_file, load_experiment, run_seeds
 from flfalcon.experiments.backends import Task, default_workers, run_task
@@ -210,10 +211,10 @@ def main(argv: list[str] | None = None) -> int:
         f"python {platform.python_version()} ({platform.python_implementation()}), "
         f"numpy {np.__version__}, flfalcon {flfalcon.__version__}, {numba_text}"
     )
-    load = os.getloadavg() if hasattr(os, "getloadavg") else None
+    load = load_average()
     print(
         f"machine: {platform.platform()}, {platform.machine()}, {os.cpu_count()} CPUs"
-        + (f", load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} at start" if load else "")
+        + (f", load average {load} at start" if load else "")
     )
     print(
         f"experiment {EXPERIMENT}: {len(experiment.labels)} systems x {experiment.runs} runs x "
@@ -295,10 +296,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     if full is not None:
         print(f"  measured {full:,.1f} s: {'PASS' if full <= TARGET_SECONDS else 'FAIL'}")
-    load = os.getloadavg() if hasattr(os, "getloadavg") else None
-    if load:
-        print(f"\nload average at end {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
-    print(f"total run time {time.perf_counter() - began:.0f} s")
+    print_end(began)
     return 0
 
 

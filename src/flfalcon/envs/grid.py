@@ -7,7 +7,9 @@ from __future__ import annotations
 
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
+from gymnasium.error import ResetNeeded
 
 
 def is_int(value: Any) -> bool:
@@ -54,3 +56,28 @@ def parse_cell(name: str, value: Any, size: int, surface: str = "grid") -> int:
             f"{name} {(x, y)} is off the {size}x{size} {surface} (x and y must be in 0..{size - 1})"
         )
     return y * size + x
+
+
+def check_render_mode(render_mode: str | None, modes: list[str]) -> None:
+    """A constructor's ``render_mode``: None or one of the env's ``metadata["render_modes"]``."""
+    if render_mode is not None and render_mode not in modes:
+        raise ValueError(f"render_mode must be None or one of {modes}, got {render_mode!r}")
+
+
+def render_frame(env: gym.Env, started: bool):
+    """Gymnasium's ``render()``: text for ``"ansi"``, an RGB array for ``"rgb_array"``.
+
+    The env provides ``_render_text()`` and ``_render_rgb()``; ``started`` says whether a reset
+    has placed anything to draw.
+    """
+    if env.render_mode is None:
+        gym.logger.warn(
+            "render() was called without a render_mode; pass render_mode='ansi' or "
+            "'rgb_array' to the constructor or to gymnasium.make()."
+        )
+        return None
+    if not started:
+        raise ResetNeeded("call reset() before render()")
+    if env.render_mode == "ansi":
+        return env._render_text()
+    return env._render_rgb()

@@ -10,7 +10,14 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 
-from flfalcon.envs.grid import coerce_action, is_int, parse_cell, sector
+from flfalcon.envs.grid import (
+    check_render_mode,
+    coerce_action,
+    is_int,
+    parse_cell,
+    render_frame,
+    sector,
+)
 from flfalcon.envs.rendering import (
     COMPASS_ARROWS,
     COMPASS_NAMES,
@@ -225,11 +232,7 @@ class MinefieldEnv(gym.Env):
             raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
         if layout not in LAYOUTS:
             raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode must be None or one of {self.metadata['render_modes']}, "
-                f"got {render_mode!r}"
-            )
+        check_render_mode(render_mode, self.metadata["render_modes"])
         self.size = size
         self.n_mines = int(n_mines)
         self.max_steps = int(max_steps)
@@ -420,17 +423,7 @@ class MinefieldEnv(gym.Env):
         )
 
     def render(self) -> str | np.ndarray | None:
-        if self.render_mode is None:
-            gym.logger.warn(
-                "render() was called without a render_mode; pass render_mode='ansi' or "
-                "'rgb_array' to the constructor or to gymnasium.make()."
-            )
-            return None
-        if self._cell < 0:
-            raise ResetNeeded("call reset() before render()")
-        if self.render_mode == "ansi":
-            return self._render_text()
-        return self._render_rgb()
+        return render_frame(self, started=self._cell >= 0)
 
     # ------------------------------------------------------------------ internals
 

@@ -9,7 +9,14 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 
-from flfalcon.envs.grid import coerce_action, is_int, parse_cell, sector
+from flfalcon.envs.grid import (
+    check_render_mode,
+    coerce_action,
+    is_int,
+    parse_cell,
+    render_frame,
+    sector,
+)
 from flfalcon.envs.rendering import (
     COMPASS_NAMES,
     COMPASS_STEPS,
@@ -334,11 +341,7 @@ class PursuitEvasionEnv(gym.Env):
                 f"min_start_range must be an integer from 1 to {size // 2} on a {size}x{size} "
                 f"arena, got {min_start_range!r}"
             )
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode must be None or one of {self.metadata['render_modes']}, "
-                f"got {render_mode!r}"
-            )
+        check_render_mode(render_mode, self.metadata["render_modes"])
         self.size = size
         self.mission_steps = int(mission_steps)
         self.max_shelter_steps = int(max_shelter_steps)
@@ -524,17 +527,7 @@ class PursuitEvasionEnv(gym.Env):
         )
 
     def render(self) -> str | np.ndarray | None:
-        if self.render_mode is None:
-            gym.logger.warn(
-                "render() was called without a render_mode; pass render_mode='ansi' or "
-                "'rgb_array' to the constructor or to gymnasium.make()."
-            )
-            return None
-        if self._blue < 0:
-            raise ResetNeeded("call reset() before render()")
-        if self.render_mode == "ansi":
-            return self._render_text()
-        return self._render_rgb()
+        return render_frame(self, started=self._blue >= 0)
 
     # ------------------------------------------------------------------ dynamics
 
