@@ -27,6 +27,7 @@ from flfalcon.art.equations import (
     prunable,
     reinforced_confidence,
     standard_template_learning,
+    tracked_state_vigilance,
 )
 
 #: The node index a search returns when only the uncommitted node resonates.
@@ -184,7 +185,6 @@ class FusionART:
         self.pruning_age_threshold = int(pruning_age_threshold)
 
         self._bounds = np.concatenate(([0], np.cumsum(sizes)))
-        self._sizes_float = np.asarray(sizes, dtype=float)
         self._size_list = [float(d) for d in sizes]
         self._alpha_list = self.choice_parameters.tolist()
         self._gamma_list = self.contributions.tolist()
@@ -553,7 +553,8 @@ class FusionART:
             if vigilances[k] > 0.0:  # m >= 0 always passes a zero vigilance
                 others_pass &= match_function(overlaps[k], input_norms[k]) >= vigilances[k]
         perfect = state_match >= 1.0 if allow_perfect_mismatch else None
-        tracked = np.minimum(state_match + self.match_tracking_step, 1.0)
+        # Step 10's raised vigilance for each node, from a floor of 0: min(m + ψ, 1).
+        tracked = tracked_state_vigilance(0.0, state_match, self.match_tracking_step)
         positions = np.arange(n)
         row_index = np.arange(rows)
         open_rows = np.ones(rows, dtype=bool)
