@@ -71,6 +71,12 @@ class Resonance:
         return self.node != UNCOMMITTED
 
 
+def _read_only(array: np.ndarray) -> np.ndarray:
+    view = array.view()
+    view.flags.writeable = False
+    return view
+
+
 def _per_field(value, n_fields: int, name: str) -> np.ndarray:
     """Broadcast a scalar or check a sequence of one value per field."""
     array = np.asarray(value, dtype=float)
@@ -186,10 +192,13 @@ class FusionART:
 
         self._bounds = np.concatenate(([0], np.cumsum(sizes)))
         self._size_list = [float(d) for d in sizes]
+        self._size_array = np.array(self._size_list)
         self._alpha_list = self.choice_parameters.tolist()
         self._gamma_list = self.contributions.tolist()
         self._choice_masks: dict[tuple, np.ndarray] = {}
         self._uncommitted_memo: dict[tuple, float] = {}
+        # Read-only row views handed out per step; valid until the node count or the arrays change.
+        self._views: dict[tuple, np.ndarray] = {}
         # One learning rate per template column, so a rule updates all fields in one call.
         self._column_rates = np.repeat(self.learning_rates, sizes)
         self._learn = LEARNING_RULES[learning_rule]
@@ -203,6 +212,7 @@ class FusionART:
         self._allocate(capacity)
 
     def _allocate(self, capacity: int) -> None:
+        self._views.clear()
         self._weights = np.empty((self.input_size, capacity))
         self._weight_norms = np.empty((self.n_fields, capacity))
         self._confidence = np.empty(capacity)
@@ -394,21 +404,26 @@ class FusionART:
 
     def template_norms(self, field: int) -> np.ndarray:
         """Read-only |w_j^k| of one field for every committed node."""
-        view = self._weight_norms[field, : self._n].view()
-        view.flags.writeable = False
+        key = ("norms", field)
+        view = self._views.get(key)
+        if view is None:
+            view = self._views[key] = _read_only(self._weight_norms[field, : self._n])
         return view
 
     def field_rows(self, field: int) -> np.ndarray:
         """Read-only ``(d_k, n_nodes)`` templates of one field: row i is component i of all."""
-        start, stop = self._field_ranges[field]
-        view = self._weights[start:stop, : self._n].view()
-        view.flags.writeable = False
+        key = ("field", field)
+        view = self._views.get(key)
+        if view is None:
+            start, stop = self._field_ranges[field]
+            view = self._views[key] = _read_only(self._weights[start:stop, : self._n])
         return view
 
     def component(self, index: int) -> np.ndarray:
         """Read-only row ``index`` of the concatenated templates over all committed nodes."""
-        view = self._weights[index, : self._n].view()
-        view.flags.writeable = False
+        view = self._views.get(index)
+        if view is None:
+            view = self._views[index] = _read_only(self._weights[index, : self._n])
         return view
 
     def choice(self, inputs: Sequence[np.ndarray], choice_fields=None) -> np.ndarray:
@@ -497,13 +512,18 @@ class FusionART:
         """
         if self._n == 0:
             return Resonance(UNCOMMITTED, float(vigilances[0]))
-        nodes, state_vigilance, perfect = self.search_batch(
-            [np.asarray(o)[None, :] for o in overlaps],
-            input_norms,
-            vigilances,
-            choice_fields,
-            allow_perfect_mismatch,
-        )
+        if self._kernel is not None:  # one row, straight to the kernel
+            nodes, state_vigilance, perfect = self._search_compiled(
+                overlaps, input_norms, vigilances, choice_fields, allow_perfect_mismatch, 1
+            )
+        else:
+            nodes, state_vigilance, perfect = self.search_batch(
+                [np.asarray(o)[None, :] for o in overlaps],
+                input_norms,
+                vigilances,
+                choice_fields,
+                allow_perfect_mismatch,
+            )
         return Resonance(int(nodes[0]), float(state_vigilance[0]), bool(perfect[0]))
 
     def search_batch(
@@ -614,14 +634,14 @@ class FusionART:
     ):
         """:meth:`search_batch` in one compiled pass (:mod:`flfalcon.art.kernels`)."""
         n = self._n
-        stacked = np.empty((self.n_fields, rows, n))
+        stacked = np.empty((len(overlaps), rows, n))
         for k, overlap in enumerate(overlaps):
             stacked[k] = overlap
-        key = tuple(int(k) for k in choice_fields)
+        key = tuple(choice_fields.tolist() if isinstance(choice_fields, np.ndarray) else choice_fields)
         in_choice = self._choice_masks.get(key)
         if in_choice is None:
             in_choice = np.zeros(self.n_fields, dtype=bool)
-            in_choice[list(key)] = True
+            in_choice[[int(k) for k in key]] = True
             self._choice_masks[key] = in_choice
         return self._kernel(
             stacked,
@@ -631,7 +651,7 @@ class FusionART:
             in_choice,
             self.choice_parameters,
             self.contributions,
-            self._uncommitted_choice(input_norms, choice_fields),
+            self._size_array,
             self.match_tracking_step,
             bool(allow_perfect_mismatch),
         )
@@ -677,6 +697,7 @@ class FusionART:
         self._confidence[j] = self.initial_confidence
         self._age[j] = 0
         self._n += 1
+        self._views.clear()
         return j
 
     def _grow(self) -> None:
@@ -802,6 +823,7 @@ class FusionART:
         self._confidence[:m] = self._confidence[kept]
         self._age[:m] = self._age[kept]
         self._n = m
+        self._views.clear()
 
     # ------------------------------------------------------------------ state
 
@@ -860,6 +882,7 @@ class FusionART:
             raise ValueError("confidence must be finite and non-negative, age non-negative")
         self._allocate(max(self.capacity, n))
         self._n = n
+        self._views.clear()
         self._weights[:, :n] = templates.T
         self._confidence[:n] = confidence
         self._age[:n] = age

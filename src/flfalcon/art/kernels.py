@@ -38,11 +38,18 @@ def _search_rows(
     in_choice,  # (K,) bool: the field takes part in the choice
     choice_parameters,  # (K,)
     contributions,  # (K,)
-    uncommitted_choice,
+    field_sizes,  # (K,) floats: |w^k| of the uncommitted node's all-ones templates
     step,  # ψ
     allow_perfect_mismatch,
 ):
     n_fields, rows, n = overlaps.shape
+    # The uncommitted node's choice: |x^k ∧ 1| = |x^k| and |1| = d_k, summed as for any node.
+    uncommitted_choice = 0.0
+    for k in range(n_fields):
+        if in_choice[k]:
+            uncommitted_choice = uncommitted_choice + contributions[k] * input_norms[k] / (
+                choice_parameters[k] + field_sizes[k]
+            )
     nodes = np.full(rows, -1, dtype=np.int64)
     vigilance_out = np.empty(rows)
     mismatch_out = np.zeros(rows, dtype=np.bool_)
