@@ -637,7 +637,9 @@ class FusionART:
         stacked = np.empty((len(overlaps), rows, n))
         for k, overlap in enumerate(overlaps):
             stacked[k] = overlap
-        key = tuple(choice_fields.tolist() if isinstance(choice_fields, np.ndarray) else choice_fields)
+        if isinstance(choice_fields, np.ndarray):
+            choice_fields = choice_fields.tolist()
+        key = tuple(choice_fields)
         in_choice = self._choice_masks.get(key)
         if in_choice is None:
             in_choice = np.zeros(self.n_fields, dtype=bool)
