@@ -58,27 +58,34 @@ def _search_rows(
     passes = np.empty(n, dtype=np.bool_)
     untried = np.empty(n, dtype=np.bool_)
     for b in range(rows):
-        # Choice, match and the static vigilance checks, node by node.
-        for j in range(n):
-            total = 0.0
-            for k in range(n_fields):
-                if in_choice[k]:
-                    total = total + contributions[k] * overlaps[k, b, j] / (
-                        choice_parameters[k] + template_norms[k, j]
+        # Choice, match and the static vigilance checks, field by field: each loop runs over
+        # contiguous rows and vectorizes; every node still adds its fields in field order.
+        choice[:] = 0.0
+        for k in range(n_fields):
+            if in_choice[k]:
+                gamma = contributions[k]
+                alpha = choice_parameters[k]
+                for j in range(n):
+                    choice[j] = choice[j] + gamma * overlaps[k, b, j] / (
+                        alpha + template_norms[k, j]
                     )
-            choice[j] = total
-            untried[j] = total >= uncommitted_choice
-            if input_norms[0] > 0.0:
-                state_match[j] = overlaps[0, b, j] / input_norms[0]
-            else:
-                state_match[j] = 1.0
-            ok = True
-            for k in range(1, n_fields):
-                if vigilances[k] > 0.0:
-                    m = overlaps[k, b, j] / input_norms[k] if input_norms[k] > 0.0 else 1.0
-                    if not m >= vigilances[k]:
-                        ok = False
-            passes[j] = ok
+        for j in range(n):
+            untried[j] = choice[j] >= uncommitted_choice
+        norm0 = input_norms[0]
+        if norm0 > 0.0:
+            for j in range(n):
+                state_match[j] = overlaps[0, b, j] / norm0
+        else:
+            state_match[:] = 1.0
+        passes[:] = True
+        for k in range(1, n_fields):
+            rho = vigilances[k]
+            norm = input_norms[k]
+            if rho > 0.0 and norm > 0.0:
+                for j in range(n):
+                    passes[j] = passes[j] and overlaps[k, b, j] / norm >= rho
+            elif rho > 1.0:
+                passes[:] = False
         vigilance = vigilances[0]
         node = -1
         mismatch = False
