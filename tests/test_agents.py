@@ -486,6 +486,28 @@ def test_bad_observations_are_named(obs, message):
         agent.act(obs, None)
 
 
+@pytest.mark.parametrize("name", ["td-falcon", "q-learning", "monte-carlo"])
+def test_remembered_valid_observations_do_not_let_bad_ones_through(name):
+    """Agents skip re-checking an observation seen before; a changed one is checked afresh."""
+    env = minefield()
+    agent = make_agent(name, env)
+    obs, info = env.reset(seed=0)
+    agent.act(obs, info)
+    agent.act(obs, info)  # remembered
+    bad = obs.copy()
+    bad[0] = np.nan
+    with pytest.raises(ValueError, match="observation has NaN or inf"):
+        agent.act(bad, info)
+    # The same bytes read as another dtype are another observation: 1.0 as float32 bytes
+    # read as int32 is 1065353216, far outside [0, 1].
+    same_bytes = np.ones(13, dtype=np.float32).view(np.int32)
+    agent.act(np.ones(13, dtype=np.float32), info)
+    with pytest.raises(ValueError, match="outside the space's bounds"):
+        agent.act(same_bytes, info)
+    with pytest.raises(ValueError, match="outside the space's bounds"):
+        agent.observe(obs, 0, 0.0, same_bytes, False, False, info)
+
+
 def test_non_discrete_action_space_is_refused():
     env = gym.make("MountainCarContinuous-v0")
     with pytest.raises(ValueError, match="needs a Discrete action space, got Box"):

@@ -63,6 +63,10 @@ class QLearningConfig:
         return cls(**data)
 
 
+# How many distinct valid observations a baseline remembers before it starts afresh.
+_REMEMBERED_OBSERVATIONS = 65536
+
+
 def state_key(obs, dtype=None) -> bytes:
     """The exact discrete state: the observation's bytes (no generalisation at all).
 
@@ -73,9 +77,13 @@ def state_key(obs, dtype=None) -> bytes:
 
 
 def observation_check(space: gym.spaces.Space):
-    """A function that raises ``ValueError``, saying what is wrong, for a bad observation."""
+    """A function that raises ``ValueError``, saying what is wrong, for a bad observation.
+
+    Observations recur (a fixed minefield has only so many), so the exact ones already found
+    valid are remembered and not checked again.
+    """
     try:
-        return ObservationEncoder(space).encode  # bounded Box, Discrete: the FALCON checks
+        check = ObservationEncoder(space).encode  # bounded Box, Discrete: the FALCON checks
     except ValueError:  # any other space: its own contains()
 
         def check(obs) -> None:
@@ -86,7 +94,25 @@ def observation_check(space: gym.spaces.Space):
             if not inside:
                 raise ValueError(f"observation {obs!r} is outside the observation space {space}")
 
-        return check
+    valid: set[tuple] = set()
+
+    def remembering_check(obs) -> None:
+        try:
+            array = np.asarray(obs)
+        except (TypeError, ValueError):  # e.g. a ragged list: the check says what is wrong
+            array = None
+        # Only plain numbers are remembered; dtype and shape are part of the key.
+        if array is None or array.dtype.kind not in "biuf":
+            check(obs)
+            return
+        key = (array.dtype.str, array.shape, array.tobytes())
+        if key not in valid:
+            check(obs)
+            if len(valid) >= _REMEMBERED_OBSERVATIONS:
+                valid.clear()
+            valid.add(key)
+
+    return remembering_check
 
 
 class QLearningAgent(Agent):
