@@ -156,3 +156,11 @@ def test_match_is_in_unit_interval(pair):
     x, w = pair
     m = match_function(norm(fuzzy_and(x, w)), norm(x))
     assert 0.0 <= m <= 1.0 + 1e-12
+
+
+@given(arrays(np.float64, st.integers(1, 30), elements=st.floats(allow_nan=True, width=64)))
+def test_learning_clip_is_bit_identical_to_np_clip(values):
+    """The learning rules' cheaper clip gives np.clip's bytes, signed zeros and NaN included."""
+    from flfalcon.art.equations import _clip_unit
+
+    assert _clip_unit(values).tobytes() == np.clip(values, 0.0, 1.0).tobytes()

@@ -94,6 +94,11 @@ def tracked_state_vigilance(
     return np.maximum(state_vigilance, np.minimum(state_match + step, 1.0))
 
 
+def _clip_unit(values: np.ndarray) -> np.ndarray:
+    """np.clip(values, 0, 1), at a third of its call overhead on a short template."""
+    return np.minimum(np.maximum(0.0, values), 1.0)
+
+
 def standard_template_learning(
     inputs: np.ndarray, template: np.ndarray, learning_rate: np.ndarray | float
 ) -> np.ndarray:
@@ -104,7 +109,7 @@ def standard_template_learning(
     at the old template.
     """
     new = (1.0 - learning_rate) * template + learning_rate * fuzzy_and(inputs, template)
-    return np.clip(np.minimum(new, template), 0.0, 1.0)
+    return _clip_unit(np.minimum(new, template))
 
 
 def bidirectional_template_learning(
@@ -118,7 +123,7 @@ def bidirectional_template_learning(
     new = (1.0 - learning_rate) * fuzzy_or(inputs, template) + learning_rate * fuzzy_and(
         inputs, template
     )
-    return np.clip(new, 0.0, 1.0)
+    return _clip_unit(new)
 
 
 def reinforced_confidence(confidence: np.ndarray | float, reinforcement_rate: float):

@@ -13,7 +13,7 @@ components in the same left-to-right order as :func:`~flfalcon.art.equations.nor
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -47,9 +47,8 @@ _MAX_JUMPS = 6
 _FIRST_CHUNK = 16
 
 
-@dataclass(frozen=True)
-class Resonance:
-    """The outcome of one resonance search.
+class Resonance(NamedTuple):
+    """The outcome of one resonance search (a named tuple: several are made every step).
 
     Attributes
     ----------
