@@ -134,6 +134,8 @@ class FalconAgent(Agent):
         self._dca_norms = (float(self.n_actions), 1.0)
         self._cache: dict[tuple, tuple[np.ndarray, float, np.ndarray]] = {}
         self._one_hot = np.eye(self.n_actions)
+        # Template row of Q, the reward field's first value (the next row holds 1 - Q).
+        self._reward_row = self.encoder.size + self.n_actions
         self._encoded: dict[tuple, tuple[np.ndarray, float]] = {}
 
     # ------------------------------------------------------------------ properties
@@ -257,10 +259,6 @@ class FalconAgent(Agent):
     def _action_row(self, action: int) -> int:
         return self.encoder.size + action
 
-    @property
-    def _reward_row(self) -> int:
-        return self.encoder.size + self.n_actions
-
     def q_values(self, obs) -> np.ndarray:
         """Q(s, a) of every action, as the network reads them out (PERFORM-mode lookups)."""
         _, state_norm, overlap = self._state(obs)
@@ -285,7 +283,7 @@ class FalconAgent(Agent):
 
     def _best_action_of(self, node: int, deterministic: bool) -> int:
         """argmax of w_J^2, the activity readout with A = all ones; ties random unless told."""
-        weights = self.network.readout(node, ACTION)
+        weights = self.network.field_rows(ACTION)[:, node]
         best = np.flatnonzero(weights == weights.max())
         if deterministic or best.size == 1:
             return int(best[0])
