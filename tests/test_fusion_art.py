@@ -463,6 +463,29 @@ def test_batched_search_equals_one_search_per_row(kernel):
             assert (nodes_found[a], vigilances[a]) == (one.node, one.state_vigilance)
 
 
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_batched_search_with_a_state_per_row_equals_one_search_per_row(kernel):
+    # Rows may carry their own state overlap; a shared field is then the one broadcast.
+    rng = np.random.default_rng(11)
+    base = rng.random(18)
+    nodes = [
+        [np.clip(base + rng.normal(0, 0.05, 18), 0, 1), np.eye(5)[j % 5], rng.random(2)]
+        for j in range(200)
+    ]
+    net = network(nodes, (18, 5, 2), kernel=kernel)
+    for _ in range(30):
+        states = [np.clip(base + rng.normal(0, 0.05, 18), 0, 1) for _ in range(4)]
+        # The rows share one set of input norms, so each call checks the row they belong to.
+        overlaps = np.stack([net.field_overlap(0, x) for x in states])
+        action = np.eye(5)[int(rng.integers(5))]
+        rows = (overlaps, net.component(18 + int(np.argmax(action))), net.template_norms(2))
+        for i, x in enumerate(states):
+            vigilance = (float(rng.uniform(0.5, 1.0)), 0.0, 0.0)
+            found, raised, _ = net.search_batch(rows, (float(norm(x)), 1.0, 2.0), vigilance, (0, 1))
+            one = net.search([x, action, np.ones(2)], vigilance, ("state", "action"))
+            assert (found[i], raised[i]) == (one.node, one.state_vigilance)
+
+
 def test_kernels_agree_on_a_learning_network():
     if len(KERNELS) < 2:
         pytest.skip("numba is not installed")

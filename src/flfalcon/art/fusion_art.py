@@ -634,8 +634,11 @@ class FusionART:
         """:meth:`search_batch` in one compiled pass (:mod:`flfalcon.art.kernels`)."""
         n = self._n
         stacked = np.empty((len(overlaps), rows, n))
-        for k, overlap in enumerate(overlaps):
-            stacked[k] = overlap
+        # A state overlap shared by every row is copied once; the kernel reads row 0 for all.
+        state_shared = rows > 1 and np.ndim(overlaps[0]) == 1
+        stacked[0, 0 if state_shared else slice(None)] = overlaps[0]
+        for k in range(1, len(overlaps)):
+            stacked[k] = overlaps[k]
         if isinstance(choice_fields, np.ndarray):
             choice_fields = choice_fields.tolist()
         key = tuple(choice_fields)
@@ -655,6 +658,7 @@ class FusionART:
             self._size_array,
             self.match_tracking_step,
             bool(allow_perfect_mismatch),
+            state_shared,
         )
 
     @staticmethod

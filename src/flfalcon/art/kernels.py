@@ -41,6 +41,7 @@ def _search_rows(
     field_sizes,  # (K,) floats: |w^k| of the uncommitted node's all-ones templates
     step,  # ψ
     allow_perfect_mismatch,
+    state_shared,  # every row has row 0's state overlap (the other rows' copies are unread)
 ):
     n_fields, rows, n = overlaps.shape
     # The uncommitted node's choice: |x^k ∧ 1| = |x^k| and |1| = d_k, summed as for any node.
@@ -54,14 +55,29 @@ def _search_rows(
     vigilance_out = np.empty(rows)
     mismatch_out = np.zeros(rows, dtype=np.bool_)
     choice = np.empty(n)
+    state_term = np.zeros(n)
     state_match = np.empty(n)
     passes = np.empty(n, dtype=np.bool_)
     untried = np.empty(n, dtype=np.bool_)
     for b in range(rows):
         # Choice, match and the static vigilance checks, field by field: each loop runs over
-        # contiguous rows and vectorizes; every node still adds its fields in field order.
-        choice[:] = 0.0
-        for k in range(n_fields):
+        # contiguous rows and vectorizes; every node still adds its fields in field order
+        # (0.0 + the state term is the state term). Rows that share the state field reuse
+        # its choice term and match.
+        if b == 0 or not state_shared:
+            if in_choice[0]:
+                gamma = contributions[0]
+                alpha = choice_parameters[0]
+                for j in range(n):
+                    state_term[j] = 0.0 + gamma * overlaps[0, b, j] / (alpha + template_norms[0, j])
+            norm0 = input_norms[0]
+            if norm0 > 0.0:
+                for j in range(n):
+                    state_match[j] = overlaps[0, b, j] / norm0
+            else:
+                state_match[:] = 1.0
+        choice[:] = state_term
+        for k in range(1, n_fields):
             if in_choice[k]:
                 gamma = contributions[k]
                 alpha = choice_parameters[k]
@@ -71,12 +87,6 @@ def _search_rows(
                     )
         for j in range(n):
             untried[j] = choice[j] >= uncommitted_choice
-        norm0 = input_norms[0]
-        if norm0 > 0.0:
-            for j in range(n):
-                state_match[j] = overlaps[0, b, j] / norm0
-        else:
-            state_match[:] = 1.0
         passes[:] = True
         for k in range(1, n_fields):
             rho = vigilances[k]
