@@ -362,8 +362,9 @@ class FalconAgent(Agent):
         success = outcome_of(info, terminated, truncated, reward) == SUCCESS
         polarity = self._polarity(reward, success, info)
 
-        # 1. Q(s, a) and max_a' Q(s', a'), the latter over the valid actions of s'.
-        _, state_norm, state_overlap = self._state(obs)
+        # 1. Q(s, a) and max_a' Q(s', a'), the latter over the valid actions of s'. The network
+        # does not change before LEARN, so s's encoding and overlaps hold until then.
+        x, state_norm, state_overlap = self._state(obs)
         q = self._q_lookup(state_overlap, state_norm, action)
         if terminated:
             self.encoder.encode(next_obs)  # only checked: a terminal state is never looked up
@@ -373,7 +374,6 @@ class FalconAgent(Agent):
             _, next_norm, next_overlap = self._state(next_obs)
             next_q = self._q_all(next_overlap, next_norm)
             next_max = float(next_q[mask].max() if mask.any() else next_q.max())
-            _, state_norm, state_overlap = self._state(obs)
 
         # 2. Bounded Q-learning, (2)(3).
         td_error = temporal_difference_error(reward, next_max, q, c.discount)
@@ -400,7 +400,6 @@ class FalconAgent(Agent):
             self._adapt_reward_vigilance(q_new, polarity)
 
         # 5. LEARN: S, one-hot A, R = (Q, 1 - Q); choice over all fields; (ρ^1, ρ^2, ρ^3).
-        x, _, _ = self._state(obs)
         reward_vector = np.array([q_new, 1.0 - q_new])
         inputs = np.concatenate((x, self._one_hot[action], reward_vector))
         reward_overlap = np.minimum(net.component(self._reward_row), q_new)
