@@ -24,15 +24,16 @@ What is measured
   That assumes the workers run in parallel at the speed one process has now, which a shared
   machine does not give, so on a busy machine it is a lower bound. With ``--full`` the script
   also runs ``flfalcon reproduce minefield --out TMP --force --no-progress`` in a subprocess
-  (TMP a fresh temporary directory, deleted afterwards) and times its wall clock: about 8
+  (TMP a fresh temporary directory, deleted afterwards) and times its wall clock: about 5
   minutes on a 2-core machine, so it is off by default.
 * ``--manifest PATH`` reads the per-run seconds a finished reproduction recorded in its
   ``manifest.json`` and prints them beside the measured ones, with their sum divided by the
   workers: the estimate computed from the real run.
 
-The reference full wall time is ``/usr/bin/time flfalcon reproduce minefield``: 8 min 03.5 s
-(483.5 s) on the shared 2-core development machine with other jobs running (9 systems x 20 runs
-x 2,000 trials); ``--reference-seconds`` changes it. The target (issue 8) is the full
+The reference full wall time is ``/usr/bin/time flfalcon reproduce minefield``: 4 min 45.9 s
+(285.9 s) on the shared 2-core development machine, quiet at the time (9 systems x 20 runs
+x 2,000 trials; the first release's code took 8 min 03.5 s with other jobs running);
+``--reference-seconds`` changes it. The target (issue 8) is the full
 reproduction in at most 5 minutes on that machine. The script always exits 0; it is a report.
 """
 
@@ -62,7 +63,7 @@ from flfalcon.experiments.backends import Task, default_workers, run_task
 
 EXPERIMENT = "minefield"
 HEADLINE = "fl-falcon-polarizedq"
-REFERENCE_SECONDS = 483.5  # /usr/bin/time flfalcon reproduce minefield: 8 min 03.5 s
+REFERENCE_SECONDS = 285.9  # /usr/bin/time flfalcon reproduce minefield: 4 min 45.9 s
 TARGET_SECONDS = 300.0
 
 
@@ -185,7 +186,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--full",
         action="store_true",
-        help="also run and time the full `flfalcon reproduce minefield` (about 8 minutes)",
+        help="also run and time the full `flfalcon reproduce minefield` (about 5 minutes)",
     )
     args = parser.parse_args(argv)
     began = time.perf_counter()
