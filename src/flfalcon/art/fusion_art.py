@@ -649,7 +649,7 @@ class FusionART:
             self._choice_masks[key] = in_choice
         return self._kernel(
             stacked,
-            self._weight_norms[:, :n],
+            self._weight_norms,  # whole, so the kernel compiles for one array layout only
             np.asarray(input_norms, dtype=float),
             np.asarray(vigilances, dtype=float),
             in_choice,

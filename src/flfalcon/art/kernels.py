@@ -32,7 +32,7 @@ _MAX_JUMPS = 8
 
 def _search_rows(
     overlaps,  # (K, B, n): |x^k ∧ w_j^k| of row b, field k, node j
-    template_norms,  # (K, n)
+    template_norms,  # (K, capacity >= n): |w_j^k|, read for j < n only
     input_norms,  # (K,)
     vigilances,  # (K,)
     in_choice,  # (K,) bool: the field takes part in the choice
