@@ -99,6 +99,8 @@ def check_action(action, n_actions: int) -> int:
 
 def check_reward(reward) -> float:
     """``reward`` as a float; anything but a finite real number raises ``ValueError``."""
+    if type(reward) is float and math.isfinite(reward):  # what envs return: skip the checks
+        return reward
     if isinstance(reward, np.ndarray) and reward.shape == ():
         reward = reward.item()
     value = math.nan

@@ -212,15 +212,15 @@ class FalconAgent(Agent):
     def _after_learning(self, node: int, new_node: bool) -> None:
         """Keep the cached state overlaps exact after node ``node`` learned or was committed."""
         for key, (x, state_norm, overlap) in list(self._cache.items()):
+            if overlap is None:  # worked out afresh at its next lookup
+                continue
             value = self.network.node_field_overlap(node, STATE, x)
-            if new_node:
-                if overlap is not None and overlap.size == node:
-                    overlap = np.append(overlap, value)
-                else:
-                    overlap = None
-            elif overlap is not None:
-                overlap[node] = value
-            self._cache[key] = (x, state_norm, overlap)
+            if not new_node:
+                overlap[node] = value  # in place: the cached tuple holds this array
+            elif overlap.size == node:
+                self._cache[key] = (x, state_norm, np.append(overlap, value))
+            else:
+                self._cache[key] = (x, state_norm, None)
 
     # ------------------------------------------------------------------ lookups
 
