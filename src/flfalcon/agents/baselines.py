@@ -17,7 +17,7 @@ from flfalcon.agents.base import (
     outcome_of,
 )
 from flfalcon.agents.config import _plain
-from flfalcon.agents.encoding import ObservationEncoder
+from flfalcon.agents.encoding import ObservationEncoder, observation_key
 
 
 @dataclass
@@ -97,15 +97,10 @@ def observation_check(space: gym.spaces.Space):
     valid: set[tuple] = set()
 
     def remembering_check(obs) -> None:
-        try:
-            array = np.asarray(obs)
-        except (TypeError, ValueError):  # e.g. a ragged list: the check says what is wrong
-            array = None
-        # Only plain numbers are remembered; dtype and shape are part of the key.
-        if array is None or array.dtype.kind not in "biuf":
+        key = observation_key(obs)
+        if key is None:  # not a numeric array: the check says what is wrong
             check(obs)
             return
-        key = (array.dtype.str, array.shape, array.tobytes())
         if key not in valid:
             check(obs)
             if len(valid) >= _REMEMBERED_OBSERVATIONS:

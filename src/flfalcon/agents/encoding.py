@@ -18,6 +18,21 @@ import gymnasium as gym
 import numpy as np
 
 
+def observation_key(obs) -> tuple | None:
+    """An observation's exact identity, for caches: its dtype, shape and bytes.
+
+    None for anything but a numeric array (bool, int or float), which is checked afresh each
+    time. dtype and shape are part of the key, so bytes read as another dtype are another key.
+    """
+    try:
+        array = np.asarray(obs)
+    except (TypeError, ValueError):  # e.g. a ragged list
+        return None
+    if array.dtype.kind not in "biuf":
+        return None
+    return (array.dtype.str, array.shape, array.tobytes())
+
+
 class ObservationEncoder:
     """Encode and check observations of one observation space."""
 

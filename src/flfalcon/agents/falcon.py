@@ -33,7 +33,7 @@ from flfalcon.agents.base import (
     outcome_of,
 )
 from flfalcon.agents.config import FalconConfig
-from flfalcon.agents.encoding import ObservationEncoder
+from flfalcon.agents.encoding import ObservationEncoder, observation_key
 from flfalcon.art import UNCOMMITTED, FusionART, norm
 from flfalcon.rules import (
     QPolarState,
@@ -181,12 +181,7 @@ class FalconAgent(Agent):
         Cached per observation, since one step looks up the same state several times; the
         cache is patched whenever a node learns and cleared when nodes are pruned.
         """
-        try:
-            array = np.asarray(obs)
-            # dtype and shape are part of the key: other bytes-alike input is checked afresh.
-            key = (array.dtype.str, array.shape, array.tobytes())
-        except (TypeError, ValueError):  # e.g. a ragged list; encode() says what is wrong
-            key = None
+        key = observation_key(obs)  # None: not cached, and encode() says what is wrong
         entry = self._cache.get(key)
         if entry is None:
             # Observations recur (a fixed minefield has only so many), so their encodings are
