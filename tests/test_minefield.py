@@ -16,6 +16,7 @@ from gymnasium.error import ResetNeeded
 from gymnasium.utils.env_checker import check_env
 
 import flfalcon  # noqa: F401  (registers the ids)
+from episode_records import run_trials, same_record
 from flfalcon.envs import MINEFIELD_ID, register_environments
 from flfalcon.envs.minefield import MinefieldEnv
 
@@ -456,39 +457,6 @@ def test_a_kept_layout_must_agree_with_given_parts():
         env.reset(options={"mines": [info["target"]]})
     with pytest.raises(ValueError, match="start .* is on a mine"):
         env.reset(options={"start": env.mines[0]})
-
-
-def run_trials(env, n_trials, seed, policy_seed):
-    """Record every (obs, reward, terminated, truncated, info) of a seeded random valid policy."""
-    rng = np.random.default_rng(policy_seed)
-    record = []
-    obs, info = env.reset(seed=seed)
-    for _ in range(n_trials):
-        record.append((obs, info))
-        while True:
-            action = int(rng.choice(np.flatnonzero(info["action_mask"])))
-            obs, reward, terminated, truncated, info = env.step(action)
-            record.append((obs, reward, terminated, truncated, info))
-            if terminated or truncated:
-                break
-        obs, info = env.reset()
-    return record
-
-
-def same_record(a, b) -> bool:
-    if len(a) != len(b):
-        return False
-    for ra, rb in zip(a, b, strict=True):
-        for xa, xb in zip(ra, rb, strict=True):
-            if isinstance(xa, dict):
-                if xa.keys() != xb.keys() or any(
-                    not np.array_equal(xa[k], xb[k]) if k == "action_mask" else xa[k] != xb[k]
-                    for k in xa
-                ):
-                    return False
-            elif not np.array_equal(xa, xb):
-                return False
-    return True
 
 
 @pytest.mark.parametrize("layout", ["per_run", "per_trial"])

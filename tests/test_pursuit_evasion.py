@@ -17,6 +17,7 @@ from gymnasium.error import ResetNeeded
 from gymnasium.utils.env_checker import check_env
 
 import flfalcon  # noqa: F401  (registers the ids)
+from episode_records import run_trials, same_record
 from flfalcon.envs import PURSUIT_EVASION_ID, register_environments
 from flfalcon.envs.pursuit_evasion import (
     OBSERVATION_LABELS,
@@ -110,39 +111,6 @@ def reference_observation(blue, red, count, areas=AREAS, size=16, k=3):
         room, cell = room + 1, (cell[0] + fx, cell[1] + fy)
     obs[40] = min(room, 3) / 3
     return obs
-
-
-def run_trials(env, n_trials, seed, policy_seed):
-    """Every (obs, reward, terminated, truncated, info) of a seeded random valid policy."""
-    rng = np.random.default_rng(policy_seed)
-    record = []
-    obs, info = env.reset(seed=seed)
-    for _ in range(n_trials):
-        record.append((obs, info))
-        while True:
-            action = int(rng.choice(np.flatnonzero(info["action_mask"])))
-            obs, reward, terminated, truncated, info = env.step(action)
-            record.append((obs, reward, terminated, truncated, info))
-            if terminated or truncated:
-                break
-        obs, info = env.reset()
-    return record
-
-
-def same_record(a, b) -> bool:
-    if len(a) != len(b):
-        return False
-    for ra, rb in zip(a, b, strict=True):
-        for xa, xb in zip(ra, rb, strict=True):
-            if isinstance(xa, dict):
-                if xa.keys() != xb.keys() or any(
-                    not np.array_equal(xa[k], xb[k]) if k == "action_mask" else xa[k] != xb[k]
-                    for k in xa
-                ):
-                    return False
-            elif not np.array_equal(xa, xb):
-                return False
-    return True
 
 
 # --------------------------------------------------------------------------- API conformance
