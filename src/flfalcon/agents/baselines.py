@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 
 import gymnasium as gym
 import numpy as np
@@ -16,14 +16,16 @@ from flfalcon.agents.base import (
     info_dict,
     outcome_of,
 )
-from flfalcon.agents.config import _plain
+from flfalcon.agents.config import ParameterSet, _plain
 from flfalcon.agents.encoding import ObservationEncoder, observation_key
 
 
 @dataclass
-class QLearningConfig:
+class QLearningConfig(ParameterSet):
     """Tabular Q-learning with TD-FALCON's schedule and values, so the comparison is like for
     like (SPEC §4): the same ε schedule, α, γ and initial Q."""
+
+    kind = "Q-learning"
 
     td_learning_rate: float = 0.1  # α
     discount: float = 0.5  # γ
@@ -35,13 +37,6 @@ class QLearningConfig:
     # textbook convention.
     success_terminal_value: float = 1.0
     failure_terminal_value: float = 0.0
-
-    def __post_init__(self) -> None:
-        self.validate()
-
-    @classmethod
-    def parameter_names(cls) -> tuple[str, ...]:
-        return tuple(f.name for f in fields(cls))
 
     def validate(self) -> None:
         for name in self.parameter_names():
@@ -57,9 +52,7 @@ class QLearningConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> QLearningConfig:
-        unknown = sorted(set(data) - set(cls.parameter_names()))
-        if unknown:
-            raise ValueError(f"unknown Q-learning parameters {unknown}")
+        cls.check_names(data)
         return cls(**data)
 
 

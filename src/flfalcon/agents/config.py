@@ -30,9 +30,34 @@ def _plain(value: Any) -> Any:
     return value
 
 
+class ParameterSet:
+    """What every agent's parameter dataclass shares: checked when made, named, read back."""
+
+    kind = "agent"  # names the agent in the unknown-parameter error
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        raise NotImplementedError
+
+    @classmethod
+    def parameter_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+    @classmethod
+    def check_names(cls, data: dict[str, Any]) -> None:
+        """Refuse a saved or given parameter this agent does not have."""
+        unknown = sorted(set(data) - set(cls.parameter_names()))
+        if unknown:
+            raise ValueError(f"unknown {cls.kind} parameters {unknown}")
+
+
 @dataclass
-class FalconConfig:
+class FalconConfig(ParameterSet):
     """Every parameter of a TD-FALCON / FL-FALCON agent, under a readable name."""
+
+    kind = "FALCON"
 
     # --- the four switches (SPEC §4)
     q_estimate: str = "bounded"  # "bounded" (2)(3), "qpolar" (4) or "certainty" (5)
@@ -102,13 +127,6 @@ class FalconConfig:
     # --- implementation: "numba" (compiled), "numpy", or "auto" (numba when installed).
     # Both give identical results; this only changes the speed.
     search_kernel: str = "auto"
-
-    def __post_init__(self) -> None:
-        self.validate()
-
-    @classmethod
-    def parameter_names(cls) -> tuple[str, ...]:
-        return tuple(f.name for f in fields(cls))
 
     def validate(self) -> None:
         """Check every value; a bad one raises ``ValueError`` naming it and what was expected."""
@@ -219,9 +237,7 @@ class FalconConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> FalconConfig:
-        unknown = sorted(set(data) - set(cls.parameter_names()))
-        if unknown:
-            raise ValueError(f"unknown FALCON parameters {unknown}")
+        cls.check_names(data)
         values = dict(data)
         for name in ("choice_parameters", "contributions"):
             if name in values:
