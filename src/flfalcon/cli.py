@@ -194,8 +194,45 @@ def _run(experiment_path: Path, source: str, args) -> int:
 def cmd_reproduce(args) -> int:
     from flfalcon.experiments import experiment_file
 
+    if args.experiment == "classic":
+        return _run_classic(args)
     path = experiment_file(args.experiment)
     return _run(path, f"flfalcon:{args.experiment}", args)
+
+
+def _run_classic(args) -> int:
+    """The classic suite: each shipped presets/classic/*.toml into DIR/<name>, then the table."""
+    from flfalcon.experiments.classic import classic_experiments, write_classic_summary
+
+    out = (
+        Path(args.out)
+        if args.out
+        else Path("results") / ("classic" + ("-quick" if args.quick else ""))
+    )
+    experiments = []
+    for path, experiment in classic_experiments():
+        sub_args = argparse.Namespace(**{**vars(args), "out": str(out / experiment.name)})
+        if args.agents is not None:  # only the systems an environment has
+            wanted = [a.strip() for a in args.agents.split(",") if a.strip()]
+            sub_args.agents = ",".join(a for a in wanted if a in experiment.labels) or None
+            if sub_args.agents is None:
+                continue
+        _run(path, f"flfalcon:classic/{path.name}", sub_args)
+        experiments.append(
+            experiment.with_changes(
+                runs=args.runs,
+                trials=args.trials,
+                seed=args.seed,
+                quick=args.quick,
+                systems=sub_args.agents.split(",") if sub_args.agents else None,
+            )
+        )
+    csv_path, md_path, figures = write_classic_summary(out, experiments)
+    print(md_path.read_text(encoding="utf-8"))
+    print(f"summary: {csv_path}, {md_path}", file=sys.stderr)
+    for path in figures:
+        print(f"figure: {path}", file=sys.stderr)
+    return EXIT_OK
 
 
 def cmd_run(args) -> int:
@@ -435,7 +472,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "experiment",
         metavar="EXPERIMENT",
-        help="a shipped experiment: " + ", ".join(available_experiments()),
+        help="a shipped experiment: "
+        + ", ".join(available_experiments())
+        + ", or classic (the suite of Gymnasium environments, docs/classic.md)",
     )
     _add_run_options(p)
     p.set_defaults(func=cmd_reproduce)

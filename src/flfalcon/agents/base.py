@@ -17,9 +17,14 @@ from dataclasses import asdict, dataclass, fields
 import gymnasium as gym
 import numpy as np
 
+from flfalcon.agents.encoding import ActionEncoder
+
 #: Outcome names of a trial. Environments of this package report them in ``info["outcome"]``.
 SUCCESS = "success"
 TIMEOUT = "timeout"
+#: Steps after which ``learn`` ends a trial of an environment with no time limit of its own
+#: [choice]: endless trials (CliffWalking has no limit) would otherwise never end.
+DEFAULT_MAX_TRIAL_STEPS = 1000
 
 
 @dataclass(frozen=True)
@@ -125,6 +130,20 @@ def action_mask_of(info: dict | None, n_actions: int) -> np.ndarray:
     return mask
 
 
+def has_time_limit(env: gym.Env) -> bool:
+    """Whether the env ends its own episodes after a number of steps (a ``TimeLimit`` wrapper).
+
+    flfalcon's own environments end every trial themselves (``max_steps``) and say so with
+    ``time_limited = True`` on the unwrapped env.
+    """
+    current = env
+    while current is not None:
+        if isinstance(current, gym.wrappers.TimeLimit):
+            return True
+        current = getattr(current, "env", None)
+    return bool(getattr(getattr(env, "unwrapped", env), "time_limited", False))
+
+
 def outcome_of(info: dict, terminated: bool, truncated: bool, reward: float) -> str | None:
     """The trial's outcome: ``info["outcome"]`` when the env reports it.
 
@@ -150,11 +169,10 @@ class Agent:
     env_spec: dict | None = None
 
     def __init__(self, action_space: gym.spaces.Space, seed: int = 0) -> None:
-        if not isinstance(action_space, gym.spaces.Discrete):
-            raise ValueError(
-                f"the agent needs a Discrete action space, got {type(action_space).__name__}"
-            )
-        self.n_actions = int(action_space.n)
+        # Network index i is the env's action start + i (Discrete(n, start=k)).
+        self.actions = ActionEncoder(action_space)
+        self.action_space = action_space
+        self.n_actions = self.actions.n
         if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
         self.seed = int(seed)
@@ -196,7 +214,7 @@ class Agent:
 
     # -- shared
     def random_valid_action(self, mask: np.ndarray) -> int:
-        """A uniformly random valid action; every action if none is valid."""
+        """A uniformly random valid action index; every action if none is valid."""
         valid = np.flatnonzero(mask)
         if valid.size == 0:
             valid = np.arange(self.n_actions)
@@ -206,17 +224,26 @@ class Agent:
         self._trial_steps += 1
         self._trial_exploited += int(exploited)
 
-    def run_trial(self, env: gym.Env, trial: int, seed: int | None = None) -> TrialRecord:
-        """One training trial of Algorithm 2: act, observe and learn until the episode ends."""
+    def run_trial(
+        self, env: gym.Env, trial: int, seed: int | None = None, max_steps: int | None = None
+    ) -> TrialRecord:
+        """One training trial of Algorithm 2: act, observe and learn until the episode ends.
+
+        ``max_steps`` ends the trial as a truncation (a timeout) after that many steps.
+        """
         obs, info = env.reset(seed=seed)
         self._trial_steps = 0
         self._trial_exploited = 0
         epsilon, vigilance = self.epsilon, self.reward_vigilance
         episode_return, outcome = 0.0, None
         terminated = truncated = False
+        steps = 0
         while not (terminated or truncated):
             action = self.act(obs, info)
             next_obs, reward, terminated, truncated, info = env.step(action)
+            steps += 1
+            if max_steps is not None and steps >= max_steps and not terminated:
+                truncated = True
             self.observe(obs, action, reward, next_obs, terminated, truncated, info)
             episode_return += float(reward)
             outcome = outcome_of(info, terminated, truncated, float(reward))
@@ -243,15 +270,30 @@ class Agent:
         callback: Callable[[TrialRecord], bool | None] | None = None,
         progress: bool = False,
         seed: int | None = None,
+        max_trial_steps: int | None = None,
     ) -> TrainingHistory:
         """Train for ``trials`` trials and return one :class:`TrialRecord` per trial.
 
         ``seed`` seeds the environment's first reset (with ``layout="per_run"`` that fixes the
         minefield for the whole run); later resets are unseeded and continue its generator.
         ``callback(record)`` runs after every trial; returning ``False`` stops training early.
+        ``max_trial_steps`` ends a trial after that many steps, as a timeout. Without it, the
+        environment's own time limit (a ``TimeLimit`` wrapper, as ``gymnasium.make`` adds from
+        the spec's ``max_episode_steps``) ends trials; an environment with neither gets
+        :data:`DEFAULT_MAX_TRIAL_STEPS`.
         """
         if int(trials) < 0:
             raise ValueError(f"trials must be a non-negative integer, got {trials!r}")
+        if max_trial_steps is not None and (
+            isinstance(max_trial_steps, bool)
+            or not isinstance(max_trial_steps, int | np.integer)
+            or max_trial_steps < 1
+        ):
+            raise ValueError(
+                f"max_trial_steps must be a positive integer or None, got {max_trial_steps!r}"
+            )
+        if max_trial_steps is None and not has_time_limit(env):
+            max_trial_steps = DEFAULT_MAX_TRIAL_STEPS
         history = TrainingHistory()
         bar = None
         if progress:
@@ -260,7 +302,12 @@ class Agent:
             bar = tqdm(total=int(trials), unit="trial")
         try:
             for t in range(int(trials)):
-                record = self.run_trial(env, self._trials_done + 1, seed=seed if t == 0 else None)
+                record = self.run_trial(
+                    env,
+                    self._trials_done + 1,
+                    seed=seed if t == 0 else None,
+                    max_steps=max_trial_steps,
+                )
                 history.append(record)
                 if bar is not None:
                     bar.update(1)

@@ -11,7 +11,6 @@ from flfalcon.agents.base import (
     SUCCESS,
     Agent,
     action_mask_of,
-    check_action,
     check_reward,
     info_dict,
     outcome_of,
@@ -72,21 +71,11 @@ def state_key(obs, dtype=None) -> bytes:
 def observation_check(space: gym.spaces.Space):
     """A function that raises ``ValueError``, saying what is wrong, for a bad observation.
 
-    Observations recur (a fixed minefield has only so many), so the exact ones already found
-    valid are remembered and not checked again.
+    The checks are the FALCON encoder's (one module reads spaces). Observations recur (a fixed
+    minefield has only so many), so the exact ones already found valid are remembered and not
+    checked again.
     """
-    try:
-        check = ObservationEncoder(space).encode  # bounded Box, Discrete: the FALCON checks
-    except ValueError:  # any other space: its own contains()
-
-        def check(obs) -> None:
-            try:
-                inside = space.contains(np.asarray(obs, dtype=space.dtype))
-            except (TypeError, ValueError):
-                inside = False
-            if not inside:
-                raise ValueError(f"observation {obs!r} is outside the observation space {space}")
-
+    check = ObservationEncoder(space).check
     valid: set[tuple] = set()
 
     def remembering_check(obs) -> None:
@@ -116,7 +105,7 @@ class QLearningAgent(Agent):
         super().__init__(action_space, seed)
         self.observation_space = observation_space
         self._check = observation_check(observation_space)
-        self._key_dtype = getattr(observation_space, "dtype", None)
+        self._key = ObservationEncoder(observation_space).key
         self.config = config if config is not None else QLearningConfig()
         self.config.validate()
         self._epsilon = float(self.config.initial_epsilon)
@@ -138,11 +127,11 @@ class QLearningAgent(Agent):
 
     def q_values(self, obs) -> np.ndarray:
         self._check(obs)
-        row = self.table.get(state_key(obs, self._key_dtype))
+        row = self.table.get(self._key(obs))
         return row[0].copy() if row is not None else np.full(self.n_actions, self.config.initial_q)
 
     def _greedy(self, obs, mask, deterministic: bool) -> tuple[int, bool]:
-        row = self.table.get(state_key(obs, self._key_dtype))
+        row = self.table.get(self._key(obs))
         if row is None or not row[1].any():
             return -1, False
         q = np.where(mask, row[0], -np.inf) if mask.any() else row[0]
@@ -158,23 +147,23 @@ class QLearningAgent(Agent):
             action, known = self._greedy(obs, mask, deterministic=False)
             if known:
                 self._count_step(exploited=True)
-                return action
+                return self.actions.action(action)
         self._count_step(exploited=False)
-        return self.random_valid_action(mask)
+        return self.actions.action(self.random_valid_action(mask))
 
     def predict(self, obs, info: dict | None = None, deterministic: bool = True) -> int:
         self._check(obs)
         mask = action_mask_of(info, self.n_actions)
         action, known = self._greedy(obs, mask, deterministic)
         if known:
-            return action
+            return self.actions.action(action)
         if deterministic:
-            return int(np.flatnonzero(mask)[0]) if mask.any() else 0
-        return self.random_valid_action(mask)
+            return self.actions.action(int(np.flatnonzero(mask)[0]) if mask.any() else 0)
+        return self.actions.action(self.random_valid_action(mask))
 
     def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> None:
         c = self.config
-        action = check_action(action, self.n_actions)
+        action = self.actions.index(action)
         reward = check_reward(reward)
         self._check(obs)
         self._check(next_obs)
@@ -186,7 +175,7 @@ class QLearningAgent(Agent):
             mask = action_mask_of(info, self.n_actions)
             next_q = self.q_values(next_obs)
             next_max = float(next_q[mask].max() if mask.any() else next_q.max())
-        key = state_key(obs, self._key_dtype)
+        key = self._key(obs)
         row = self.table.get(key)
         if row is None:
             row = (np.full(self.n_actions, c.initial_q), np.zeros(self.n_actions, dtype=bool))
@@ -219,15 +208,15 @@ class RandomAgent(Agent):
     def act(self, obs, info: dict | None = None) -> int:
         self._check(obs)
         self._count_step(exploited=False)
-        return self.random_valid_action(action_mask_of(info, self.n_actions))
+        return self.actions.action(self.random_valid_action(action_mask_of(info, self.n_actions)))
 
     def predict(self, obs, info: dict | None = None, deterministic: bool = True) -> int:
         self._check(obs)
-        return self.random_valid_action(action_mask_of(info, self.n_actions))
+        return self.actions.action(self.random_valid_action(action_mask_of(info, self.n_actions)))
 
     def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> None:
         # Nothing is learned, but bad input is still refused, as every agent does.
-        check_action(action, self.n_actions)
+        self.actions.index(action)
         check_reward(reward)
         self._check(obs)
         self._check(next_obs)

@@ -128,6 +128,24 @@ class FalconConfig(ParameterSet):
     # Both give identical results; this only changes the speed.
     search_kernel: str = "auto"
 
+    # --- any Gymnasium environment (issue 13). These defaults keep the paper's behaviour;
+    # make_agent applies presets.GENERIC_DEFAULTS on environments that are not the paper's.
+    # None: rewards as they are, in [0, 1]; (low, high): the affine map of
+    # rules/reward_scaling.py; "observed": that map over the rewards seen so far.
+    reward_range: tuple[float, float] | str | None = None
+    terminal_values: str = (
+        "outcome"  # "outcome" (1 success, 0 failure) [pack] or "no_further_reward"
+    )
+    polarity_rule: str = "reward_increase"  # without info["polarity"]: SPEC §2's rule or "td_error"
+    reward_field_update: str = "template"  # "template": the preset's rule; "assign": R = (Q, 1 - Q)
+    td_update: str = "bounded"  # "bounded": eq. (2); "plain": Q + α TD (rules.mapped_q_update)
+    # Exploiting: "direct_code_access" (Algorithm 2) or "q_values": the best Q(s, a) over the
+    # actions, an action no node has learned at s counting initial_q (optimism reaches it).
+    action_selection: str = "direct_code_access"
+    epsilon_schedule: str = "trials"  # epsilon_decay is subtracted after every trial or "steps"
+    observation_bounds: tuple | None = None  # (low, high) to scale a Box by, instead of its own
+    running_bounds_steps: int = 1000  # encodings over which an unbounded Box's bounds grow
+
     def validate(self) -> None:
         """Check every value; a bad one raises ``ValueError`` naming it and what was expected."""
         choices = {
@@ -228,11 +246,16 @@ class FalconConfig(ParameterSet):
                 "QPolar needs initial_bad_q + polarity_margin <= initial_good_q, got "
                 f"{self.initial_bad_q} + {self.polarity_margin} > {self.initial_good_q}"
             )
+        validate_general_fields(self)
 
     def to_dict(self) -> dict[str, Any]:
         data = asdict(self)
         for name in ("choice_parameters", "contributions"):
             data[name] = list(data[name])
+        if isinstance(self.reward_range, tuple):
+            data["reward_range"] = list(self.reward_range)
+        if self.observation_bounds is not None:
+            data["observation_bounds"] = [list(b) for b in self.observation_bounds]
         return data
 
     @classmethod
@@ -243,3 +266,53 @@ class FalconConfig(ParameterSet):
             if name in values:
                 values[name] = tuple(values[name])
         return cls(**values)
+
+
+GENERAL_CHOICES = {
+    "terminal_values": ("outcome", "no_further_reward"),
+    "polarity_rule": ("reward_increase", "td_error"),
+    "reward_field_update": ("template", "assign"),
+    "epsilon_schedule": ("trials", "steps"),
+    "td_update": ("bounded", "plain"),
+    "action_selection": ("direct_code_access", "q_values"),
+}
+
+
+def validate_general_fields(config: FalconConfig) -> None:
+    """Check the fields for any Gymnasium environment (the block at the end of FalconConfig)."""
+    for name, allowed in GENERAL_CHOICES.items():
+        if getattr(config, name) not in allowed:
+            raise ValueError(f"{name} must be one of {allowed}, got {getattr(config, name)!r}")
+    value = config.reward_range
+    if value is not None and value != "observed":
+        try:
+            low, high = (_plain(v) for v in value)
+            ok = all(
+                isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                for v in (low, high)
+            )
+        except (TypeError, ValueError):
+            ok = False
+        if not ok or low > high:
+            raise ValueError(
+                'reward_range must be None, "observed" or (low, high), two finite numbers with '
+                f"low <= high, got {value!r}"
+            )
+        config.reward_range = (float(low), float(high))
+        if config.discount >= 1.0:
+            raise ValueError("a reward_range needs a discount below 1, got 1")
+    if value == "observed" and config.discount >= 1.0:
+        raise ValueError("a reward_range needs a discount below 1, got 1")
+    bounds = config.observation_bounds
+    if bounds is not None:
+        try:
+            low, high = ([float(_plain(v)) for v in part] for part in bounds)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"observation_bounds must be (low, high), two lists of numbers, got {bounds!r}"
+            ) from None
+        config.observation_bounds = (tuple(low), tuple(high))
+    steps = _plain(config.running_bounds_steps)
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+        raise ValueError(f"running_bounds_steps must be a positive integer, got {steps!r}")
+    config.running_bounds_steps = steps

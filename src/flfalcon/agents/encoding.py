@@ -1,21 +1,50 @@
-"""Observation encoders: a Gymnasium observation becomes FALCON's state vector in [0, 1].
+"""Gymnasium spaces as FALCON's fields: the one place that reads an observation or action space.
 
-- A bounded ``Box`` is scaled to [0, 1] and complement-coded, x -> (x, 1 - x), so that fuzzy AND
-  learns an interval per component. Components the environment declares one-hot (through the
-  attribute ``one_hot_groups`` of its unwrapped env: ``((start, stop), ...)``) are copied as they
-  are: a one-hot code needs no complement (SPEC §2).
-- A ``Discrete(n)`` observation becomes a one-hot vector of n values.
+Every observation space becomes one flat list of components, each either *continuous* or part
+of a *one-hot group*, and the state vector is ``(c, 1 - c, h)``: the continuous components
+scaled to [0, 1], their complements, and the one-hot codes. Fuzzy AND then learns an interval
+per continuous component and a set of values per group (SPEC §2).
+
+=================================  =============================================================
+space                              components
+=================================  =============================================================
+``Box`` with finite bounds         each value, scaled by its bounds; components the env declares
+                                   one-hot (``one_hot_groups = ((start, stop), ...)`` on its
+                                   unwrapped env) are copied as they are
+``Box`` with infinite or huge      scaled by user-given ``bounds``, or by *running bounds*
+bounds (``|low|`` or ``|high|``    [choice]: the range of the values seen in the first
+> 1e6, e.g. CartPole)              ``running_bounds_steps`` encodings, then frozen; a later
+                                   value outside is clipped to them, counted in ``clipped``,
+                                   and warned about the first time
+``Discrete(n, start=k)``           one group of n: value ``k + i`` sets the i-th bit
+``MultiDiscrete(nvec, start)``     one group per component
+``MultiBinary(n)``                 one group of 2 per bit (``bit = 0``, ``bit = 1``)
+``Tuple``, ``Dict``                their parts in order (a ``Dict`` in its keys' order), each
+                                   encoded as above; labels ``name[i]`` / ``key.sub``
+=================================  =============================================================
 
 For Minefield the result is SPEC §2's 18 values: 5 sonar readings, their 5 complements, and the
 8-way one-hot target bearing.
+
+Actions: :class:`ActionEncoder` maps a ``Discrete(n, start=k)`` action space to the indices
+0..n-1 the network's action field uses, and back. The agents call nothing else about spaces.
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 
 import gymnasium as gym
 import numpy as np
+
+__all__ = ["HUGE_BOUND", "ActionEncoder", "ObservationEncoder", "observation_key"]
+
+#: A Box bound beyond this magnitude is treated as unbounded [choice]: scaling by a span of
+#: 1e38 (float32's max, as CartPole declares) would leave no resolution at all.
+HUGE_BOUND = 1e6
+#: Encodings over which running bounds grow before they are frozen [choice].
+RUNNING_BOUNDS_STEPS = 1000
 
 
 def observation_key(obs) -> tuple | None:
@@ -26,91 +55,313 @@ def observation_key(obs) -> tuple | None:
     """
     try:
         array = np.asarray(obs)
-    except (TypeError, ValueError):  # e.g. a ragged list
+    except (TypeError, ValueError):  # e.g. a ragged list, or a tuple of arrays
         return None
     if array.dtype.kind not in "biuf":
         return None
     return (array.dtype.str, array.shape, array.tobytes())
 
 
-class ObservationEncoder:
-    """Encode and check observations of one observation space."""
+class ActionEncoder:
+    """A ``Discrete(n, start=k)`` action space: network index i is the env's action k + i."""
 
-    def __init__(
-        self, observation_space: gym.spaces.Space, one_hot_groups: Sequence[Sequence[int]] = ()
-    ) -> None:
-        self.space = observation_space
-        if isinstance(observation_space, gym.spaces.Discrete):
-            self.kind = "discrete"
-            self.n_values = int(observation_space.n)
-            self.start = int(observation_space.start)
-            self.size = self.n_values
-            return
-        if not isinstance(observation_space, gym.spaces.Box):
+    def __init__(self, action_space: gym.spaces.Space) -> None:
+        if not isinstance(action_space, gym.spaces.Discrete):
             raise ValueError(
-                "the agent needs a bounded Box or a Discrete observation space, got "
-                f"{type(observation_space).__name__}"
+                f"the agent needs a Discrete action space, got {type(action_space).__name__}"
+                + _action_hint(action_space)
             )
-        low = np.asarray(observation_space.low, dtype=float).ravel()
-        high = np.asarray(observation_space.high, dtype=float).ravel()
-        if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high))):
-            raise ValueError("the agent needs a bounded Box observation space (finite low/high)")
-        self.kind = "box"
-        self.shape = tuple(observation_space.shape)
-        self.low, self.high = low, high
-        self.span = np.where(high > low, high - low, 1.0)
+        self.space = action_space
+        self.n = int(action_space.n)
+        self.start = int(action_space.start)
+
+    def index(self, action) -> int:
+        """The network index of an env action; anything outside the space raises."""
+        if isinstance(action, np.ndarray) and action.shape == ():
+            action = action.item()
+        if (
+            isinstance(action, bool | np.bool_)
+            or not isinstance(action, int | np.integer)
+            or not self.start <= action < self.start + self.n
+        ):
+            raise ValueError(
+                f"action must be an integer in {self.start}..{self.start + self.n - 1}, "
+                f"got {action!r}"
+            )
+        return int(action) - self.start
+
+    def action(self, index: int) -> int:
+        """The env action of a network index."""
+        return int(index) + self.start
+
+
+def _action_hint(space) -> str:
+    if isinstance(space, gym.spaces.MultiDiscrete | gym.spaces.Box):
+        return (
+            "; wrap the environment so that its actions are one Discrete space (e.g. "
+            "gymnasium.wrappers.DiscretizeAction for a Box)"
+        )
+    return ""
+
+
+class _Layout:
+    """The flat components of a space: bounds, one-hot flags, labels and how to read values."""
+
+    def __init__(self) -> None:
+        self.low: list[float] = []
+        self.high: list[float] = []
+        self.one_hot: list[bool] = []
+        self.labels: list[str] = []
+        # (label, first component, values): one per group made from a discrete space.
+        self.groups: list[tuple[str, int, np.ndarray]] = []
+        self.readers: list = []  # each takes the part's observation and returns its values
+
+    def add(self, low, high, one_hot, labels) -> int:
+        first = len(self.low)
+        self.low.extend(float(v) for v in low)
+        self.high.extend(float(v) for v in high)
+        self.one_hot.extend(bool(v) for v in one_hot)
+        self.labels.extend(labels)
+        return first
+
+
+def _numeric(obs, what: str) -> np.ndarray:
+    try:
+        array = np.asarray(obs)
+    except (TypeError, ValueError) as error:  # e.g. a ragged list
+        raise ValueError(f"{what} must be numeric, got {obs!r}") from error
+    # Bool, int and float arrays are read as floats; text, complex, dates and objects are
+    # refused rather than parsed or truncated.
+    if array.dtype.kind not in "biuf":
+        raise ValueError(
+            f"{what} must be numeric (bool, int or float), got dtype {array.dtype}: {obs!r}"
+        )
+    return array
+
+
+def _one_hot_reader(name: str, n: np.ndarray, start: np.ndarray, shape: tuple):
+    """Values of a Discrete / MultiDiscrete part: one group of n_i bits per component."""
+    offsets = np.concatenate(([0], np.cumsum(n)[:-1]))
+    total = int(n.sum())
+    what = f"observation {name}" if name else "observation"
+
+    def read(obs) -> np.ndarray:
+        value = _numeric(obs, what)
+        if value.shape != shape or value.dtype.kind not in "iub":
+            raise ValueError(
+                f"{what} must be {'one integer' if shape == () else f'integers of shape {shape}'}"
+                f" of the space, got {obs!r}"
+            )
+        index = value.astype(np.int64).ravel() - start
+        if np.any(index < 0) or np.any(index >= n):
+            i = int(np.flatnonzero((index < 0) | (index >= n))[0])
+            raise ValueError(
+                f"{what} value {int(value.ravel()[i])} is outside {start[i]}..{start[i] + n[i] - 1}"
+            )
+        bits = np.zeros(total)
+        bits[offsets + index] = 1.0
+        return bits
+
+    return read
+
+
+def _add_space(layout: _Layout, space, name: str, one_hot_groups, labels, bounds) -> None:
+    """Append ``space``'s components to ``layout``, depth first."""
+    if isinstance(space, gym.spaces.Discrete | gym.spaces.MultiDiscrete | gym.spaces.MultiBinary):
+        if isinstance(space, gym.spaces.Discrete):
+            n, start, shape = np.array([space.n]), np.array([space.start]), ()
+            names = [name or "state"]
+        elif isinstance(space, gym.spaces.MultiDiscrete):
+            n = np.asarray(space.nvec, dtype=np.int64).ravel()
+            start = np.asarray(space.start, dtype=np.int64).ravel()
+            shape = tuple(space.shape)
+            names = [f"{name}[{i}]" for i in range(n.size)]
+        else:
+            shape = tuple(space.shape)
+            size = int(np.prod(shape))
+            n, start = np.full(size, 2), np.zeros(size, dtype=np.int64)
+            names = [f"{name}[{i}]" for i in range(size)]
+        n, start = n.astype(np.int64), start.astype(np.int64)
+        first = len(layout.low)
+        for label, count, begin in zip(names, n, start, strict=True):
+            values = np.arange(begin, begin + count)
+            layout.groups.append((label, first, values))
+            layout.add(
+                np.zeros(count), np.ones(count), np.ones(count), [f"{label}={v}" for v in values]
+            )
+            first += int(count)
+        layout.readers.append(_one_hot_reader(name, n, start, shape))
+        return
+    if isinstance(space, gym.spaces.Box):
+        low = np.asarray(space.low, dtype=float).ravel()
+        high = np.asarray(space.high, dtype=float).ravel()
+        if bounds is not None:
+            user_low, user_high = (np.asarray(b, dtype=float).ravel() for b in bounds)
+            if user_low.shape != low.shape or user_high.shape != low.shape:
+                raise ValueError(
+                    f"observation bounds must give {low.size} lows and {low.size} highs, got "
+                    f"{user_low.size} and {user_high.size}"
+                )
+            if not (np.all(np.isfinite(user_low)) and np.all(user_high > user_low)):
+                raise ValueError("observation bounds must be finite, with every high above low")
+            low, high = user_low, user_high
         one_hot = np.zeros(low.size, dtype=bool)
         for start, stop in one_hot_groups:
             if not 0 <= start < stop <= low.size:
                 raise ValueError(f"one-hot group ({start}, {stop}) is outside 0..{low.size}")
             one_hot[start:stop] = True
+        if labels is not None:
+            names = [str(label) for label in labels]
+        elif name:
+            names = [f"{name}[{i}]" for i in range(low.size)]
+        else:
+            names = [f"x[{i}]" for i in range(low.size)]
+        layout.add(low, high, one_hot, names)
+        shape = tuple(space.shape)
+        what = f"observation {name}" if name else "observation"
+
+        def read(obs) -> np.ndarray:
+            values = _numeric(obs, what).astype(float)
+            if values.shape != shape:
+                raise ValueError(f"{what} has shape {values.shape}, the agent expects {shape}")
+            return values.ravel()
+
+        layout.readers.append(read)
+        return
+    if isinstance(space, gym.spaces.Tuple | gym.spaces.Dict):
+        keyed = isinstance(space, gym.spaces.Dict)
+        keys = list(space.spaces) if keyed else list(range(len(space.spaces)))
+        parts = _Layout()
+        for key in keys:
+            part = space.spaces[key]
+            label = (f"{name}.{key}" if name else str(key)) if keyed else f"{name or 'obs'}[{key}]"
+            _add_space(parts, part, label, (), None, None)
+        first = len(layout.low)
+        layout.add(parts.low, parts.high, parts.one_hot, parts.labels)
+        layout.groups.extend((g, first + i, v) for g, i, v in parts.groups)
+        readers, kind = parts.readers, type(space).__name__
+
+        def read(obs) -> np.ndarray:
+            if keyed:
+                if not isinstance(obs, dict) or set(obs) != set(keys):
+                    got = sorted(obs) if isinstance(obs, dict) else type(obs).__name__
+                    raise ValueError(f"observation must be a dict with keys {keys}, got {got}")
+                items = [obs[k] for k in keys]
+            else:
+                if not isinstance(obs, tuple | list) or len(obs) != len(keys):
+                    raise ValueError(
+                        f"observation must be a {kind} of {len(keys)} parts, got {obs!r}"
+                    )
+                items = list(obs)
+            return np.concatenate([r(o) for r, o in zip(readers, items, strict=True)])
+
+        layout.readers.append(read)
+        return
+    raise ValueError(
+        f"the agent cannot encode a {type(space).__name__} observation space; it takes Box, "
+        "Discrete, MultiDiscrete, MultiBinary, and Tuple or Dict of these (wrap the "
+        "environment, e.g. with gymnasium.wrappers.FlattenObservation)"
+    )
+
+
+class ObservationEncoder:
+    """Encode and check observations of one observation space (see the module docstring).
+
+    Parameters
+    ----------
+    observation_space : the env's observation space.
+    one_hot_groups : ``(start, stop)`` ranges of a ``Box`` that are one-hot codes already.
+    labels : names of a ``Box``'s components, for rules; otherwise taken from the space.
+    bounds : ``(low, high)`` to scale a ``Box`` by instead of its own bounds (required sense for
+        unbounded components; used for all of them when given).
+    running_bounds_steps : encodings over which the running bounds of unbounded components grow.
+    """
+
+    def __init__(
+        self,
+        observation_space: gym.spaces.Space,
+        one_hot_groups: Sequence[Sequence[int]] = (),
+        labels: Sequence[str] | None = None,
+        bounds=None,
+        running_bounds_steps: int = RUNNING_BOUNDS_STEPS,
+    ) -> None:
+        self.space = observation_space
+        layout = _Layout()
+        _add_space(layout, observation_space, "", one_hot_groups, labels, bounds)
+        self.kind = type(observation_space).__name__.lower()
+        if isinstance(observation_space, gym.spaces.Discrete):
+            self.kind = "discrete"
+            self.n_values, self.start = int(observation_space.n), int(observation_space.start)
+        elif isinstance(observation_space, gym.spaces.Box):
+            self.kind = "box"
+            self.shape = tuple(observation_space.shape)
+        self._read = layout.readers[0]
+        self.labels = layout.labels
+        self.groups = layout.groups
+        low, high = np.array(layout.low), np.array(layout.high)
+        one_hot = np.array(layout.one_hot, dtype=bool)
+        # Components with no usable declared bounds get running bounds (see the module doc).
+        with np.errstate(invalid="ignore"):
+            declared = (np.abs(low) <= HUGE_BOUND) & (np.abs(high) <= HUGE_BOUND)
+        self.running = np.flatnonzero(~declared & ~one_hot)
+        self.running_bounds_steps = int(running_bounds_steps)
+        self.seen = 0  # encodings so far, while running bounds grow
+        self.clipped = 0  # values clipped to frozen running bounds
+        self.low, self.high = low, high
+        if self.running.size:
+            self.low, self.high = low.copy(), high.copy()
+            self.low[self.running], self.high[self.running] = np.inf, -np.inf
+        self.span = np.where(self.high > self.low, self.high - self.low, 1.0)
+        self._fixed = np.setdiff1d(np.arange(low.size), self.running)
         self.continuous = np.flatnonzero(~one_hot)
         self.one_hot = np.flatnonzero(one_hot)
         self.size = 2 * self.continuous.size + self.one_hot.size
         self._order = np.concatenate((self.continuous, self.one_hot))
 
     @classmethod
-    def for_env(cls, env: gym.Env) -> ObservationEncoder:
+    def for_env(cls, env: gym.Env, **kwargs) -> ObservationEncoder:
         groups = getattr(env.unwrapped, "one_hot_groups", ())
-        return cls(env.observation_space, groups)
+        return cls(env.observation_space, groups, **kwargs)
+
+    @property
+    def frozen(self) -> bool:
+        """Whether an observation's encoding can no longer change (running bounds are set)."""
+        return self.running.size == 0 or self.seen >= self.running_bounds_steps
+
+    def values(self, obs) -> np.ndarray:
+        """The observation's flat component values, checked against the space."""
+        return self._read(obs)
+
+    def check(self, obs) -> None:
+        """Raise ``ValueError``, saying what is wrong, for an observation outside the space.
+
+        Components under running bounds need only be finite: they have no bounds to break.
+        """
+        values = self._read(obs)
+        if not np.all(np.isfinite(values)):
+            self._raise_bad_values(values)
+        fixed = self._fixed
+        if not ((values[fixed] >= self.low[fixed]) & (values[fixed] <= self.high[fixed])).all():
+            self._raise_bad_values(values)
+
+    def key(self, obs) -> bytes:
+        """The exact observation as bytes, for a table keyed by state (no generalisation).
+
+        A Box or Discrete observation is read in the space's dtype, so the same values give the
+        same key whatever container they come in; any other space by its flat values.
+        """
+        if self.kind in ("box", "discrete"):
+            return np.ascontiguousarray(obs, dtype=self.space.dtype).tobytes()
+        return self._read(obs).tobytes()
 
     def encode(self, obs) -> np.ndarray:
         """The state vector of one observation; a bad observation raises ``ValueError``."""
-        try:
-            array = np.asarray(obs)
-        except (TypeError, ValueError) as error:  # e.g. a ragged list
-            raise ValueError(f"observation must be numeric, got {obs!r}") from error
-        if self.kind == "discrete":
-            value = array
-            if value.shape != () or not np.issubdtype(value.dtype, np.integer):
-                raise ValueError(
-                    f"observation must be one integer of Discrete({self.n_values}), got {obs!r}"
-                )
-            index = int(value) - self.start
-            if not 0 <= index < self.n_values:
-                raise ValueError(
-                    f"observation {int(value)} is outside Discrete({self.n_values}, "
-                    f"start={self.start})"
-                )
-            state = np.zeros(self.n_values)
-            state[index] = 1.0
-            return state
-        # Bool, int and float arrays are read as floats; text, complex, dates and objects are
-        # refused rather than parsed or truncated.
-        if array.dtype.kind not in "biuf":
-            raise ValueError(
-                f"observation must be numeric (bool, int or float), got dtype {array.dtype}: "
-                f"{obs!r}"
-            )
-        values = array.astype(float)
-        if values.shape != self.shape:
-            raise ValueError(
-                f"observation has shape {values.shape}, the agent expects {self.shape}"
-            )
-        values = values.ravel()
+        values = self._read(obs)
+        if self.running.size:
+            values = self._running_bounds(values)
         # One check covers NaN too (it fails both comparisons); the message is worked out
         # only when something is wrong.
-        if not ((values >= self.low) & (values <= self.high)).all():
+        elif not ((values >= self.low) & (values <= self.high)).all():
             self._raise_bad_values(values)
         # x ≤ high implies x - low ≤ high - low in floating point, so this stays in [0, 1].
         picked = ((values - self.low) / self.span)[self._order]
@@ -120,6 +371,36 @@ class ObservationEncoder:
         np.subtract(1.0, picked[:n], out=state[n : 2 * n])
         state[2 * n :] = picked[n:]
         return state
+
+    def _running_bounds(self, values: np.ndarray) -> np.ndarray:
+        if not np.all(np.isfinite(values)):
+            self._raise_bad_values(values)
+        fixed = self._fixed
+        if not ((values[fixed] >= self.low[fixed]) & (values[fixed] <= self.high[fixed])).all():
+            self._raise_bad_values(values)
+        r = self.running
+        if self.seen < self.running_bounds_steps:
+            self.seen += 1
+            self.low[r] = np.minimum(self.low[r], values[r])
+            self.high[r] = np.maximum(self.high[r], values[r])
+            self.span = np.where(self.high > self.low, self.high - self.low, 1.0)
+            return values
+        outside = (values[r] < self.low[r]) | (values[r] > self.high[r])
+        if outside.any():
+            if self.clipped == 0:
+                i = int(r[np.flatnonzero(outside)[0]])
+                warnings.warn(
+                    f"observation {self.labels[i]} = {values[i]} is outside the running bounds "
+                    f"[{self.low[i]:.4g}, {self.high[i]:.4g}] found in the first "
+                    f"{self.running_bounds_steps} steps; it is clipped to them. Pass "
+                    "observation_bounds=(low, high) to set the bounds instead.",
+                    RuntimeWarning,
+                    stacklevel=4,
+                )
+            self.clipped += int(outside.sum())
+            values = values.copy()
+            values[r] = np.minimum(np.maximum(values[r], self.low[r]), self.high[r])
+        return values
 
     def _raise_bad_values(self, values: np.ndarray) -> None:
         if not np.all(np.isfinite(values)):
@@ -132,14 +413,29 @@ class ObservationEncoder:
             f"[{self.low[i]}, {self.high[i]}]"
         )
 
+    def bounds_state(self) -> dict | None:
+        """The running bounds, for a model file; None when the space has none."""
+        if not self.running.size:
+            return None
+        r = self.running
+        return {"low": self.low[r].tolist(), "high": self.high[r].tolist(), "seen": self.seen}
+
+    def set_bounds_state(self, state: dict) -> None:
+        r = self.running
+        low = np.asarray(state["low"], dtype=float)
+        high = np.asarray(state["high"], dtype=float)
+        seen = state["seen"]
+        if low.shape != r.shape or high.shape != r.shape or type(seen) is not int or seen < 0:
+            raise ValueError(f"running bounds must hold {r.size} lows and highs and a count")
+        self.low[r], self.high[r], self.seen = low, high, seen
+        self.span = np.where(self.high > self.low, self.high - self.low, 1.0)
+
     def intervals(self, state_template: np.ndarray) -> list[tuple[float, float]]:
         """The observation intervals a complement-coded state template stands for.
 
         A template (u, 1 - v) accepts the scaled values in [u, v]; it is mapped back to the
         observation's own units. One-hot components are reported as [w, w].
         """
-        if self.kind == "discrete":
-            return [(float(w), float(w)) for w in state_template]
         n = self.continuous.size
         result = []
         for i, component in enumerate(self.continuous):
@@ -149,4 +445,40 @@ class ObservationEncoder:
         for j in range(self.one_hot.size):
             w = float(state_template[2 * n + j])
             result.append((w, w))
+        return result
+
+    def conditions(self, state_template: np.ndarray, labels=None) -> list[tuple[str, float, float]]:
+        """A state template as readable conditions ``(name, low, high)``, in the space's units.
+
+        A continuous component whose interval covers its whole range is left out; so is a
+        group the template has generalised over (no value kept). A group from a discrete space
+        gives ``(name, value, value)`` for each value it keeps; a declared one-hot component of
+        a Box gives ``(label, 1, 1)`` when set.
+        """
+        names = list(labels) if labels is not None else self.labels
+        position = {int(c): k for k, c in enumerate(self._order)}
+        intervals = self.intervals(state_template)
+        in_group = np.zeros(len(self.labels), dtype=bool)
+        grouped = []
+        for label, first, values in self.groups:
+            in_group[first : first + values.size] = True
+            kept = [
+                v
+                for i, v in enumerate(values)
+                if intervals[position[first + i]][0] == 1.0  # one-hot bits are copied
+            ]
+            grouped.append((first, [(label, float(v), float(v)) for v in kept]))
+        result = []
+        for component in range(len(self.labels)):
+            for first, group_conditions in grouped:
+                if first == component:
+                    result.extend(group_conditions)
+            if in_group[component]:
+                continue
+            low, high = intervals[position[component]]
+            if component in self.one_hot:
+                if low == 1.0:
+                    result.append((names[component], 1.0, 1.0))
+            elif low > self.low[component] or high < self.high[component]:
+                result.append((names[component], low, high))
         return result

@@ -27,13 +27,13 @@ from flfalcon.agents.base import (
     SUCCESS,
     Agent,
     action_mask_of,
-    check_action,
     check_reward,
     info_dict,
     outcome_of,
 )
 from flfalcon.agents.config import FalconConfig
 from flfalcon.agents.encoding import ObservationEncoder, observation_key
+from flfalcon.agents.rewards import RewardScaler
 from flfalcon.art import UNCOMMITTED, FusionART, norm
 from flfalcon.rules import (
     QPolarState,
@@ -44,7 +44,9 @@ from flfalcon.rules import (
     certainty_q,
     default_polarity,
     downward_vigilance,
+    mapped_q_update,
     qpolar_step,
+    td_error_polarity,
     temporal_difference_error,
 )
 
@@ -80,8 +82,8 @@ class FalconAgent(Agent):
 
     Parameters
     ----------
-    observation_space : a bounded ``Box`` or a ``Discrete`` space.
-    action_space : a ``Discrete`` space.
+    observation_space : any space :class:`~flfalcon.agents.encoding.ObservationEncoder` takes.
+    action_space : a ``Discrete`` space (any ``start``).
     config : the hyperparameters; Table I defaults when omitted.
     seed : seeds the agent's own generator (exploration and tie-breaks).
     one_hot_groups : observation components that are one-hot codes, left uncomplemented.
@@ -102,9 +104,15 @@ class FalconAgent(Agent):
         self.config.validate()
         self.observation_space = observation_space
         self.one_hot_groups = tuple(tuple(int(v) for v in g) for g in one_hot_groups)
-        self.encoder = ObservationEncoder(observation_space, self.one_hot_groups)
-        self.observation_labels = observation_labels
         c = self.config
+        self.encoder = ObservationEncoder(
+            observation_space,
+            self.one_hot_groups,
+            labels=observation_labels,
+            bounds=c.observation_bounds,
+            running_bounds_steps=c.running_bounds_steps,
+        )
+        self.observation_labels = observation_labels
         self.network = FusionART(
             (self.encoder.size, self.n_actions, 2),
             choice_parameters=c.choice_parameters,
@@ -137,6 +145,7 @@ class FalconAgent(Agent):
         # Template row of Q, the reward field's first value (the next row holds 1 - Q).
         self._reward_row = self.encoder.size + self.n_actions
         self._encoded: dict[tuple, tuple[np.ndarray, float]] = {}
+        self.rewards = RewardScaler(c.reward_range, c.discount)
 
     # ------------------------------------------------------------------ properties
 
@@ -190,7 +199,8 @@ class FalconAgent(Agent):
             if encoded is None:
                 x = self.encoder.encode(obs)
                 encoded = (x, float(norm(x)))
-                if key is not None:
+                # Running bounds still growing: the same observation may encode otherwise later.
+                if key is not None and self.encoder.frozen:
                     if len(self._encoded) >= _ENCODED_STATES:
                         self._encoded.clear()
                     self._encoded[key] = encoded
@@ -292,16 +302,19 @@ class FalconAgent(Agent):
         self._state(obs)  # checks the observation; observe() reuses the cached overlaps
         if self.rng.random() < self._epsilon:
             self._count_step(exploited=False)
-            return self.random_valid_action(mask)
+            return self.actions.action(self.random_valid_action(mask))
+        if self.config.action_selection == "q_values":
+            self._count_step(exploited=True)
+            return self.actions.action(self._best_known_q_action(obs, mask, deterministic=False))
         node = self._direct_code_access(obs)
         if node != UNCOMMITTED:
             action = self._best_action_of(node, deterministic=False)
             if mask[action]:
                 self._count_step(exploited=True)
-                return action
+                return self.actions.action(action)
         # No knowledge for this state, or it recommends an invalid move: explore.
         self._count_step(exploited=False)
-        return self.random_valid_action(mask)
+        return self.actions.action(self.random_valid_action(mask))
 
     def predict(self, obs, info: dict | None = None, deterministic: bool = True) -> int:
         """The greedy action from existing knowledge, without exploration or learning.
@@ -311,15 +324,17 @@ class FalconAgent(Agent):
         are drawn at random from the agent's generator.
         """
         mask = action_mask_of(info, self.n_actions)
+        if self.config.action_selection == "q_values":
+            return self.actions.action(self._best_known_q_action(obs, mask, deterministic))
         node = self._direct_code_access(obs)
         if node != UNCOMMITTED:
             action = self._best_action_of(node, deterministic)
             if mask[action]:
-                return action
+                return self.actions.action(action)
         if not deterministic:
-            return self.random_valid_action(mask)
+            return self.actions.action(self.random_valid_action(mask))
         q = np.where(mask, self.q_values(obs), -np.inf) if mask.any() else self.q_values(obs)
-        return int(np.argmax(q))
+        return self.actions.action(int(np.argmax(q)))
 
     # ------------------------------------------------------------------ learning
 
@@ -351,11 +366,13 @@ class FalconAgent(Agent):
         """One learning step of Algorithm 2 (steps 9-11) with the FL-FALCON enhancements."""
         c = self.config
         net = self.network
-        action = check_action(action, self.n_actions)
+        action = self.actions.index(action)
         reward = check_reward(reward)
         info = info_dict(info)
         success = outcome_of(info, terminated, truncated, reward) == SUCCESS
         polarity = self._polarity(reward, success, info)
+        # The reward as (3) needs it: as it is, or mapped into [0, 1 - γ] (rules/reward_scaling).
+        scaled = self.rewards.scaled(reward, net)
 
         # 1. Q(s, a) and max_a' Q(s', a'), the latter over the valid actions of s'. The network
         # does not change before LEARN, so s's encoding and overlaps hold until then.
@@ -363,7 +380,11 @@ class FalconAgent(Agent):
         q = self._q_lookup(state_overlap, state_norm, action)
         if terminated:
             self.encoder.encode(next_obs)  # only checked: a terminal state is never looked up
-            next_max = bootstrap_value(0.0, True, success)
+            next_max = (
+                bootstrap_value(0.0, True, success)
+                if c.terminal_values == "outcome"
+                else self.rewards.terminal_value
+            )
         else:
             mask = action_mask_of(info, self.n_actions)
             _, next_norm, next_overlap = self._state(next_obs)
@@ -371,8 +392,13 @@ class FalconAgent(Agent):
             next_max = float(next_q[mask].max() if mask.any() else next_q.max())
 
         # 2. Bounded Q-learning, (2)(3).
-        td_error = temporal_difference_error(reward, next_max, q, c.discount)
-        q_new = bounded_q_update(q, td_error, c.td_learning_rate)
+        td_error = temporal_difference_error(scaled, next_max, q, c.discount)
+        if c.td_update == "bounded":
+            q_new = bounded_q_update(q, td_error, c.td_learning_rate)
+        else:
+            q_new = mapped_q_update(q, td_error, c.td_learning_rate)
+        if c.polarity_rule == "td_error" and info.get("polarity") is None:
+            polarity = td_error_polarity(td_error)
 
         # 3. The Q estimate.
         if c.q_estimate == "qpolar":
@@ -405,6 +431,8 @@ class FalconAgent(Agent):
             _ALL_FIELDS,
             overlaps=(state_overlap, net.component(self._action_row(action)), reward_overlap),
         )
+        if c.reward_field_update == "assign":  # the node holds the latest Q estimate
+            net.assign_field(resonance.node, REWARD, reward_vector)
         self._after_learning(resonance.node, resonance.new_node)
 
         # 6. Confidence reinforcement of the node that learned.
@@ -418,16 +446,50 @@ class FalconAgent(Agent):
             self._adapt_reward_vigilance(learned_q, polarity)
 
         self._previous_reward = None if (terminated or truncated) else reward
+        if c.epsilon_schedule == "steps":
+            self._epsilon = max(self._epsilon - c.epsilon_decay, c.min_epsilon)
 
     def end_trial(self) -> None:
         """After a trial: ε decays, nodes age and lose confidence, and weak old nodes go."""
         c = self.config
-        self._epsilon = max(self._epsilon - c.epsilon_decay, c.min_epsilon)
+        if c.epsilon_schedule == "trials":
+            self._epsilon = max(self._epsilon - c.epsilon_decay, c.min_epsilon)
         self.network.decay_and_age()
         if c.pruning and self.network.prune().size:
             self._cache.clear()
         self._previous_reward = None
         super().end_trial()
+
+    # ------------------------------------------------------------------ any environment
+
+    def known_q_values(self, obs) -> np.ndarray:
+        """Q(s, a) of every action from nodes that learned a at s; ``initial_q`` for the rest.
+
+        The lookup of :meth:`q_values` with action vigilance 1: a node of another action
+        cannot answer for a, so an action never learned at s keeps the optimistic initial value.
+        """
+        net = self.network
+        if net.n_nodes == 0:
+            return np.full(self.n_actions, self.config.initial_q)
+        _, state_norm, state_overlap = self._state(obs)
+        nodes, _, _ = net.search_batch(
+            (state_overlap, net.field_rows(ACTION), net.template_norms(REWARD)),
+            (state_norm, *self._q_norms),
+            (self.config.state_vigilance, 1.0, 0.0),
+            _STATE_AND_ACTION,
+        )
+        q = net.component(self._reward_row)[np.maximum(nodes, 0)]
+        return np.where(nodes == UNCOMMITTED, self.config.initial_q, q)
+
+    def _best_known_q_action(self, obs, mask: np.ndarray, deterministic: bool) -> int:
+        """The valid action of highest :meth:`known_q_values`; ties random unless told."""
+        q = self.known_q_values(obs)
+        if mask.any():
+            q = np.where(mask, q, -np.inf)
+        best = np.flatnonzero(q == q.max())
+        if deterministic or best.size == 1:
+            return int(best[0])
+        return int(best[self.rng.integers(best.size)])
 
     # ------------------------------------------------------------------ reading the network
 
@@ -438,31 +500,14 @@ class FalconAgent(Agent):
         node has generalised over (all zeros), are left out: the rule does not depend on them.
         """
         net = self.network
-        encoder = self.encoder
-        labels = self.observation_labels
         templates = net.templates()
         rules = []
         for j in range(net.n_nodes):
-            state = templates[j, : encoder.size]
-            if encoder.kind == "discrete":
-                values = np.flatnonzero(state == 1.0) + encoder.start
-                conditions = [("state", float(v), float(v)) for v in values]
-            else:
-                components = np.concatenate((encoder.continuous, encoder.one_hot))
-                conditions = []
-                for component, (low, high) in zip(
-                    components, encoder.intervals(state), strict=True
-                ):
-                    name = labels[component] if labels is not None else f"x[{component}]"
-                    if component in encoder.one_hot:
-                        if low == 1.0:
-                            conditions.append((name, 1.0, 1.0))
-                    elif low > encoder.low[component] or high < encoder.high[component]:
-                        conditions.append((name, low, high))
+            conditions = self.encoder.conditions(templates[j, : self.encoder.size])
             rules.append(
                 Rule(
                     conditions=tuple(conditions),
-                    action=self._best_action_of(j, deterministic=True),
+                    action=self.actions.action(self._best_action_of(j, deterministic=True)),
                     q_value=float(templates[j, self._reward_row]),
                     confidence=float(net.confidence[j]),
                 )

@@ -22,6 +22,7 @@ import numpy as np
 from flfalcon.agents.base import Agent
 from flfalcon.agents.baselines import QLearningAgent, QLearningConfig, RandomAgent
 from flfalcon.agents.config import FalconConfig
+from flfalcon.agents.encoding import ObservationEncoder
 from flfalcon.agents.falcon import FalconAgent
 from flfalcon.files import atomic_write
 from flfalcon.rules import QPolarState
@@ -38,6 +39,22 @@ class ModelFileError(ValueError):
 
 
 def _space_to_json(space: gym.spaces.Space) -> dict[str, Any]:
+    if isinstance(space, gym.spaces.MultiDiscrete):
+        return {
+            "type": "MultiDiscrete",
+            "nvec": np.asarray(space.nvec).tolist(),
+            "start": np.asarray(space.start).tolist(),
+        }
+    if isinstance(space, gym.spaces.MultiBinary):
+        return {"type": "MultiBinary", "n": np.asarray(space.n).tolist()}
+    if isinstance(space, gym.spaces.Tuple):
+        return {"type": "Tuple", "spaces": [_space_to_json(s) for s in space.spaces]}
+    if isinstance(space, gym.spaces.Dict):
+        return {
+            "type": "Dict",
+            "keys": list(space.spaces),
+            "spaces": [_space_to_json(s) for s in space.spaces.values()],
+        }
     if isinstance(space, gym.spaces.Discrete):
         return {"type": "Discrete", "n": int(space.n), "start": int(space.start)}
     if isinstance(space, gym.spaces.Box):
@@ -63,11 +80,32 @@ def _space_from_json(data: dict[str, Any]) -> gym.spaces.Space:
         low = np.asarray(data["low"], dtype=dtype).reshape(shape)
         high = np.asarray(data["high"], dtype=dtype).reshape(shape)
         return gym.spaces.Box(low, high, shape, dtype=dtype)
+    if kind == "MultiDiscrete":
+        return gym.spaces.MultiDiscrete(
+            np.asarray(data["nvec"], dtype=np.int64), start=np.asarray(data["start"], np.int64)
+        )
+    if kind == "MultiBinary":
+        return gym.spaces.MultiBinary(data["n"])
+    if kind in ("Tuple", "Dict"):
+        parts = data["spaces"]
+        if not isinstance(parts, list) or len(parts) > 10_000:
+            raise ValueError(f"a {kind} space needs a list of spaces, got {parts!r}")
+        spaces = [_space_from_json(p) if isinstance(p, dict) else None for p in parts]
+        if None in spaces:
+            raise ValueError(f"a {kind} space holds a part that is not a space: {parts!r}")
+        if kind == "Tuple":
+            return gym.spaces.Tuple(spaces)
+        keys = data["keys"]
+        if not (isinstance(keys, list) and len(keys) == len(spaces)):
+            raise ValueError(f"a Dict space needs one key per part, got {keys!r}")
+        return gym.spaces.Dict(dict(zip(keys, spaces, strict=True)))
     raise ValueError(f"unknown observation space type {kind!r}")
 
 
 def _key_width(space: gym.spaces.Space) -> int:
     """Bytes of one Q-learning state key: an observation in the space's dtype (state_key)."""
+    if not isinstance(space, gym.spaces.Box | gym.spaces.Discrete):  # keyed by flat values
+        return len(ObservationEncoder(space).key(space.sample()))
     return np.zeros(space.shape or (), dtype=space.dtype).nbytes
 
 
@@ -98,6 +136,7 @@ def save_agent(agent: Agent, path: str | os.PathLike) -> Path:
         "preset": agent.preset,
         "seed": agent.seed,
         "n_actions": agent.n_actions,
+        "action_start": agent.actions.start,
         "observation_space": _space_to_json(agent.observation_space),
         "trials_done": agent._trials_done,
         "rng_state": _rng_state(agent),
@@ -114,6 +153,8 @@ def save_agent(agent: Agent, path: str | os.PathLike) -> Path:
         header["epsilon"] = agent.epsilon
         header["reward_vigilance"] = agent.reward_vigilance
         header["qpolar"] = [agent.qpolar.good, agent.qpolar.bad]
+        header["running_bounds"] = agent.encoder.bounds_state()
+        header["observed_reward_range"] = agent.rewards.state()
         arrays.update(agent.network.get_state())
     elif isinstance(agent, QLearningAgent):
         header["kind"] = "q-learning"
@@ -289,7 +330,10 @@ def _build(header: dict[str, Any], arrays: dict[str, np.ndarray], path: Path) ->
     kind = header.get("kind")
     _check_header(header)
     observation_space = _space_from_json(header["observation_space"])
-    action_space = gym.spaces.Discrete(header["n_actions"])
+    start = header.get("action_start", 0)
+    if type(start) is not int:
+        raise ValueError(f"header entry 'action_start' must be an integer, got {start!r}")
+    action_space = gym.spaces.Discrete(header["n_actions"], start=start)
     seed = header["seed"]
     if kind == "falcon":
         config = FalconConfig.from_dict(header["config"])
@@ -330,6 +374,19 @@ def _build(header: dict[str, Any], arrays: dict[str, np.ndarray], path: Path) ->
         if bad > good:  # QPolar keeps Q_b below Q_g
             raise ValueError(f"header entry 'qpolar' has Q_b = {bad} above Q_g = {good}")
         agent.qpolar = QPolarState(good, bad)
+        if header.get("running_bounds") is not None:
+            agent.encoder.set_bounds_state(header["running_bounds"])
+        observed = header.get("observed_reward_range")
+        if observed is not None:
+            if not (
+                isinstance(observed, list)
+                and len(observed) == 2
+                and all(type(v) in (int, float) for v in observed)
+            ):
+                raise ValueError(
+                    f"header entry 'observed_reward_range' must be [low, high], got {observed!r}"
+                )
+            agent.rewards.set_state(observed)
     elif kind == "q-learning":
         config = QLearningConfig.from_dict(header["config"])
         agent = QLearningAgent(observation_space, action_space, config, seed)

@@ -15,6 +15,7 @@ from flfalcon.agents.base import Agent
 from flfalcon.agents.baselines import QLearningAgent, QLearningConfig, RandomAgent
 from flfalcon.agents.config import FalconConfig
 from flfalcon.agents.falcon import FalconAgent
+from flfalcon.agents.rewards import find_reward_range
 
 # BiLearn with β^3 = 1 would be eq. (1) again, so BiLearn systems learn the reward field at
 # half rate [SPEC §3 choice; the reproduction report sweeps it].
@@ -130,6 +131,38 @@ _PRESET_LIST = (
     ),
 )
 
+#: What a FALCON preset uses on an environment that is not one of the paper's (docs/choices.md,
+#: "Generic defaults"; each measured on the classic suite, docs/classic.md). On the paper's
+#: Minefield and Pursuit-Evasion the presets keep Table I's values.
+GENERIC_DEFAULTS: dict[str, Any] = {
+    "discount": 0.9,
+    "terminal_values": "no_further_reward",
+    "polarity_rule": "td_error",
+    "reward_field_update": "assign",
+    "td_update": "plain",
+    "epsilon_schedule": "steps",
+    "epsilon_decay": 2.5e-5,  # per step: 0.5 to 0.005 in about 20,000 steps
+}
+
+
+def is_paper_domain(env: gym.Env) -> bool:
+    """Whether ``env`` is one of the paper's domains (flfalcon's own environments)."""
+    return type(env.unwrapped).__module__.startswith("flfalcon.envs.")
+
+
+def generic_defaults(env: gym.Env) -> dict[str, Any]:
+    """The parameters :func:`make_agent` sets for a FALCON preset on ``env``.
+
+    None on the paper's domains. Elsewhere :data:`GENERIC_DEFAULTS`, and the reward range the
+    environment declares (:func:`~flfalcon.agents.rewards.find_reward_range`), or
+    ``"observed"`` when it declares none.
+    """
+    if is_paper_domain(env):
+        return {}
+    found = find_reward_range(env)
+    return {**GENERIC_DEFAULTS, "reward_range": found if found is not None else "observed"}
+
+
 PRESET_TABLE = {p.name: p for p in _PRESET_LIST}
 PRESETS = tuple(PRESET_TABLE)
 
@@ -171,9 +204,13 @@ def make_agent(name: str, env: gym.Env, seed: int = 0, **overrides) -> Agent:
     """Build the preset ``name`` for ``env``: ``make_agent("fl-falcon-polarizedq", env)``.
 
     ``overrides`` set any parameter of the preset by its readable name, e.g.
-    ``make_agent("td-falcon", env, state_vigilance=0.9)``.
+    ``make_agent("td-falcon", env, state_vigilance=0.9)``. A FALCON preset on an environment
+    that is not one of the paper's starts from :func:`generic_defaults` instead of Table I's
+    values where they differ; overrides win over both.
     """
     preset = get_preset(name)
+    if preset.kind == "falcon":
+        overrides = {**generic_defaults(env), **overrides}
     config = preset_config(name, **overrides)
     classes = {"falcon": FalconAgent, "q-learning": QLearningAgent, "monte-carlo": RandomAgent}
     agent = classes[preset.kind].for_env(env, config, seed=seed)

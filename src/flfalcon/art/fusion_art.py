@@ -725,6 +725,33 @@ class FusionART:
         self._weights[:, node] = new
         self._weight_norms[:, node] = self.input_norms(new)
 
+    def assign_field(self, node: int, field: int, values: np.ndarray) -> None:
+        """Set field ``field`` of node ``node`` to ``values`` (in [0, 1]), keeping its norm.
+
+        For rules that write a field outright instead of learning it, e.g. a reward field that
+        holds the latest Q estimate.
+        """
+        self._check_node(node)
+        start, stop = self._field_ranges[field]
+        values = np.asarray(values, dtype=float)
+        if values.shape != (stop - start,) or not np.all((values >= 0.0) & (values <= 1.0)):
+            raise ValueError(f"field {field} needs {stop - start} values in [0, 1], got {values}")
+        self._weights[start:stop, node] = values
+        self._weight_norms[:, node] = self.input_norms(self._weights[:, node])
+
+    def map_field(self, field: int, scale: np.ndarray, shift: np.ndarray) -> None:
+        """Move field ``field`` of every node by w <- scale w + shift, componentwise.
+
+        The caller keeps the result in [0, 1] (it is clipped only against rounding).
+        """
+        start, stop = self._field_ranges[field]
+        n = self._n
+        rows = self._weights[start:stop, :n]
+        moved = np.asarray(scale, dtype=float)[:, None] * rows + np.asarray(shift)[:, None]
+        self._weights[start:stop, :n] = np.minimum(np.maximum(moved, 0.0), 1.0)
+        for j in range(n):
+            self._weight_norms[:, j] = self.input_norms(self._weights[:, j])
+
     def _overwrite(self, node: int, x: np.ndarray) -> None:
         self._weights[:, node] = x
         self._weight_norms[:, node] = self.input_norms(x)

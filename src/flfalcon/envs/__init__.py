@@ -4,6 +4,7 @@ import gymnasium
 
 MINEFIELD_ID = "flfalcon/Minefield-v0"
 PURSUIT_EVASION_ID = "flfalcon/PursuitEvasion-v0"
+MINIGRID_SYMBOLIC_ID = "flfalcon/MiniGridSymbolic-v0"
 
 
 def register_environments() -> None:
@@ -15,6 +16,10 @@ def register_environments() -> None:
 
     ``flfalcon/PursuitEvasion-v0`` is :class:`flfalcon.envs.pursuit_evasion.PursuitEvasionEnv`,
     likewise without ``max_episode_steps``: its mission ends by itself after ``mission_steps``.
+
+    ``flfalcon/MiniGridSymbolic-v0`` is a MiniGrid room observed by the agent's cell and heading
+    (:mod:`flfalcon.envs.minigrid_symbolic`; needs ``minigrid``). It keeps MiniGrid's own
+    time limit.
     """
     if MINEFIELD_ID not in gymnasium.registry:
         gymnasium.register(
@@ -27,4 +32,9 @@ def register_environments() -> None:
             id=PURSUIT_EVASION_ID,
             entry_point="flfalcon.envs.pursuit_evasion:PursuitEvasionEnv",
             max_episode_steps=None,
+        )
+    if MINIGRID_SYMBOLIC_ID not in gymnasium.registry:
+        gymnasium.register(
+            id=MINIGRID_SYMBOLIC_ID,
+            entry_point="flfalcon.envs.minigrid_symbolic:make_symbolic_minigrid",
         )

@@ -7,7 +7,7 @@ supply it; for any other environment this rule stands in [SPEC §2, choice].
 
 from __future__ import annotations
 
-__all__ = ["default_polarity"]
+__all__ = ["default_polarity", "td_error_polarity"]
 
 
 def default_polarity(reward, previous_reward, success, *, first_step_polarity=0):
@@ -40,3 +40,27 @@ def default_polarity(reward, previous_reward, success, *, first_step_polarity=0)
     if previous_reward is None:
         return first_step_polarity
     return 1 if reward > previous_reward else 0
+
+
+def td_error_polarity(td_error):
+    """Polarity ε(s, a) of a step, judged by its temporal difference error (3) [choice].
+
+    ε = 1 if TD_err > 0, that is if the step did better than Q(s, a) expected, so that
+    bounded Q-learning (2) raises the estimate; otherwise ε = 0.
+
+    This is the general rule for tasks whose reward alone says nothing of progress: under a
+    constant reward of -1 a step, "r greater than the previous r" (:func:`default_polarity`)
+    gives ε = 0 on every step, and QPolar then sends every Q to Q_b. The TD error instead
+    compares the step's outcome, r + γ max Q(s', ·), with what was expected of the action.
+
+    Parameters
+    ----------
+    td_error : float
+        TD_err of the step, eq. (3).
+
+    Returns
+    -------
+    int
+        ε(s, a): 1 or 0.
+    """
+    return 1 if td_error > 0.0 else 0

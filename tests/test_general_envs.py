@@ -1,0 +1,395 @@
+"""FALCON on any Gymnasium environment (issue 13): rewards, spaces, trial caps, generic defaults."""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import flfalcon
+from flfalcon.agents import FalconConfig, make_agent
+from flfalcon.agents.base import DEFAULT_MAX_TRIAL_STEPS
+from flfalcon.agents.encoding import ActionEncoder, ObservationEncoder
+from flfalcon.agents.falcon import FalconAgent
+from flfalcon.agents.presets import GENERIC_DEFAULTS, generic_defaults
+from flfalcon.agents.rewards import RewardScaler, find_reward_range
+from flfalcon.art import FusionART
+from flfalcon.rules import (
+    mapped_q_update,
+    reward_map,
+    scaled_reward,
+    td_error_polarity,
+    terminal_value,
+    unscaled_value,
+    widened_map,
+)
+
+# ---------------------------------------------------------------- the reward map
+
+
+def test_reward_map_on_cliffwalking_by_hand():
+    # Rewards -1 and -100, γ = 0.9: L = -100, H = 0, a = 0.1 / 100, b = 100 a = 0.1.
+    m = reward_map(-100, -1, 0.9)
+    assert m.low == -100 and m.high == 0
+    assert m.scale == pytest.approx(0.001) and m.offset == pytest.approx(0.1)
+    assert scaled_reward(-1, m) == pytest.approx(0.099)
+    assert scaled_reward(-100, m) == pytest.approx(0.0)
+    # No further reward is worth b / (1 - γ) = 1: the goal is the best place to be.
+    assert terminal_value(m, 0.9) == pytest.approx(1.0)
+
+
+def test_reward_map_on_taxi_by_hand():
+    # Rewards -10, -1, +20, γ = 0.5: a = 0.5 / 30, b = 10 a = 1/6, terminal value 1/3.
+    m = reward_map(-10, 20, 0.5)
+    assert m.scale == pytest.approx(1 / 60) and m.offset == pytest.approx(1 / 6)
+    assert scaled_reward(20, m) == pytest.approx(0.5)  # the top: 1 - γ
+    assert scaled_reward(-1, m) == pytest.approx(9 / 60)
+    assert terminal_value(m, 0.5) == pytest.approx(1 / 3)
+    # An episode -1, +20, then nothing: G = -1 + 0.5 * 20 = 9; mapped, 9 / 60 + 0.5 * 0.5 +
+    # 0.25 * (1/3) = 0.15 + 0.25 + 1/12 = a G + b / (1 - γ) = 0.15 + 1/3.
+    mapped = scaled_reward(-1, m) + 0.5 * scaled_reward(20, m) + 0.25 * terminal_value(m, 0.5)
+    assert mapped == pytest.approx(9 / 60 + 1 / 3)
+    assert unscaled_value(mapped, m, 0.5) == pytest.approx(9.0)
+
+
+def test_without_a_map_no_further_reward_is_worth_zero():
+    assert terminal_value(None, 0.9) == 0.0
+
+
+@pytest.mark.parametrize(
+    ("low", "high", "discount", "message"),
+    [(1, 0, 0.9, "low <= high"), (0, np.inf, 0.9, "finite"), (-1, 0, 1.0, "discount")],
+)
+def test_bad_reward_ranges_are_refused(low, high, discount, message):
+    with pytest.raises(ValueError, match=message):
+        reward_map(low, high, discount)
+
+
+rewards = st.floats(-1e3, 1e3, allow_nan=False)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    low=rewards,
+    width=st.floats(1e-3, 1e3),
+    discount=st.floats(0.0, 0.99),
+    episodes=st.lists(st.lists(st.floats(0, 1), min_size=1, max_size=12), min_size=2, max_size=2),
+)
+def test_reward_map_keeps_the_order_of_returns_and_values_in_unit_interval(
+    low, width, discount, episodes
+):
+    high = low + width
+    m = reward_map(low, high, discount)
+
+    def mapped_return(fractions):
+        rs = [low + f * width for f in fractions]
+        g = sum(discount**t * r for t, r in enumerate(rs))
+        g_mapped = sum(discount**t * scaled_reward(r, m) for t, r in enumerate(rs))
+        g_mapped += discount ** len(rs) * terminal_value(m, discount)  # then no reward
+        return g, g_mapped
+
+    (g1, m1), (g2, m2) = (mapped_return(e) for e in episodes)
+    for value in (m1, m2):
+        assert -1e-9 <= value <= 1 + 1e-9
+    if g1 < g2 - 1e-6 * max(1.0, abs(g1), abs(g2)):
+        assert m1 < m2
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    q=st.floats(0, 1),
+    reward=st.floats(-50, 50),
+    next_q=st.floats(0, 1),
+    discount=st.floats(0.0, 0.99),
+    rate=st.floats(0, 1),
+)
+def test_mapped_q_update_keeps_q_in_unit_interval(q, reward, next_q, discount, rate):
+    m = reward_map(-50, 50, discount)
+    td = scaled_reward(reward, m) + discount * next_q - q
+    assert 0.0 <= mapped_q_update(q, td, rate) <= 1.0
+
+
+def test_mapped_q_update_by_hand():
+    assert mapped_q_update(0.98, 0.01, 0.1) == pytest.approx(0.981)  # (2) would give 0.98002
+
+
+def test_a_widened_range_moves_reward_templates_exactly():
+    old = reward_map(0, 1, 0.9)
+    new, k, c = widened_map(old, -3.0, 0.9)
+    assert new.low == -3 and new.high == 1
+    for q in (0.0, 0.3, 1.0):
+        task_value = unscaled_value(q, old, 0.9)
+        assert k * q + c == pytest.approx(task_value * new.scale + new.offset / 0.1)
+    # In an agent: one node's R = (w, 1 - u) for the interval [w, u] moves to [k w + c, k u + c].
+    scaler = RewardScaler("observed", 0.9)
+    net = FusionART((1, 1, 2))
+    net.learn([np.ones(1), np.ones(1), np.array([0.2, 0.5])], (0.0, 0.0, 0.0))
+    scaler.scaled(-3.0, net)
+    np.testing.assert_allclose(net.templates()[0, 2:], [k * 0.2 + c, 1 - (k * 0.5 + c)])
+
+
+def test_td_error_polarity():
+    assert td_error_polarity(0.01) == 1
+    assert td_error_polarity(0.0) == 0
+    assert td_error_polarity(-0.5) == 0
+
+
+def test_a_reward_outside_unit_interval_without_a_map_is_named_not_clipped():
+    env = gym.make("CliffWalking-v1")
+    agent = make_agent("td-falcon", env, reward_range=None)
+    obs, info = env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"reward -1.0 is outside \[0, 1\].*reward_range="):
+        agent.observe(obs, 0, -1.0, obs, False, False, info)
+    agent = make_agent("td-falcon", env, reward_range=(-1, 0))
+    with pytest.raises(ValueError, match=r"outside the declared reward_range \[-1.0, 0.0\]"):
+        agent.observe(obs, 0, -100.0, obs, False, False, info)
+
+
+def test_reward_range_is_found_on_a_clip_reward_wrapper():
+    env = gym.wrappers.ClipReward(gym.make("CliffWalking-v1"), -2.0, 0.0)
+    assert find_reward_range(env) == (-2.0, 0.0)
+    assert find_reward_range(gym.make("CliffWalking-v1")) is None
+    assert generic_defaults(env)["reward_range"] == (-2.0, 0.0)
+    assert make_agent("td-falcon", env).config.reward_range == (-2.0, 0.0)
+    assert make_agent("td-falcon", gym.make("Taxi-v4")).config.reward_range == "observed"
+
+
+def test_generic_defaults_apply_off_the_paper_domains_only():
+    taxi = make_agent("fl-falcon-polarizedq", gym.make("Taxi-v4"))
+    for name, value in GENERIC_DEFAULTS.items():
+        assert getattr(taxi.config, name) == value
+    mine = make_agent("fl-falcon-polarizedq", gym.make("flfalcon/Minefield-v0"))
+    table_one = FalconConfig()
+    for name in (*GENERIC_DEFAULTS, "reward_range"):
+        assert getattr(mine.config, name) == getattr(table_one, name)
+    # Overrides win over the generic defaults; Q-learning keeps its own settings everywhere.
+    assert make_agent("td-falcon", gym.make("Taxi-v4"), discount=0.5).config.discount == 0.5
+    assert make_agent("q-learning", gym.make("Taxi-v4")).config.discount == 0.5
+
+
+# ---------------------------------------------------------------- spaces
+
+
+def test_bounded_box_is_scaled_and_complement_coded():
+    space = gym.spaces.Box(np.array([0.0, -2.0]), np.array([1.0, 2.0]), dtype=np.float64)
+    encoder = ObservationEncoder(space)
+    np.testing.assert_allclose(encoder.encode(np.array([0.25, 1.0])), [0.25, 0.75, 0.75, 0.25])
+    with pytest.raises(ValueError, match=r"outside the space's bounds \[-2.0, 2.0\]"):
+        encoder.encode(np.array([0.0, 3.0]))
+
+
+def test_unbounded_box_uses_running_bounds_then_clips_with_a_warning():
+    space = gym.spaces.Box(-np.inf, np.inf, shape=(1,))
+    encoder = ObservationEncoder(space, running_bounds_steps=3)
+    assert not encoder.frozen
+    for value in (0.0, 4.0, 2.0):
+        encoder.encode(np.array([value], dtype=np.float32))
+    assert encoder.frozen and encoder.low[0] == 0.0 and encoder.high[0] == 4.0
+    np.testing.assert_allclose(encoder.encode(np.array([1.0], dtype=np.float32)), [0.25, 0.75])
+    with pytest.warns(RuntimeWarning, match=r"x\[0\] = 8.0 is outside the running bounds"):
+        state = encoder.encode(np.array([8.0], dtype=np.float32))
+    np.testing.assert_allclose(state, [1.0, 0.0])
+    assert encoder.clipped == 1
+    with pytest.raises(ValueError, match="NaN or inf"):
+        encoder.encode(np.array([np.inf], dtype=np.float32))
+
+
+def test_huge_bounds_are_running_bounds_and_user_bounds_replace_them():
+    space = gym.spaces.Box(np.array([-1.0, -3e38]), np.array([1.0, 3e38]), dtype=np.float64)
+    assert ObservationEncoder(space).running.tolist() == [1]
+    encoder = ObservationEncoder(space, bounds=([-1, -10], [1, 10]))
+    assert encoder.running.size == 0
+    np.testing.assert_allclose(encoder.encode(np.array([0.0, 5.0])), [0.5, 0.75, 0.5, 0.25])
+    with pytest.raises(ValueError, match="must give 2 lows and 2 highs"):
+        ObservationEncoder(space, bounds=([0], [1]))
+
+
+def test_discrete_with_a_start_is_one_hot():
+    encoder = ObservationEncoder(gym.spaces.Discrete(3, start=-1))
+    assert encoder.encode(np.int64(0)).tolist() == [0.0, 1.0, 0.0]
+    with pytest.raises(ValueError, match=r"value 2 is outside -1..1"):
+        encoder.encode(2)
+    with pytest.raises(ValueError, match="must be one integer"):
+        encoder.encode(0.5)
+
+
+def test_multidiscrete_is_one_group_per_component():
+    encoder = ObservationEncoder(gym.spaces.MultiDiscrete([2, 3], start=[0, 1]))
+    assert encoder.encode(np.array([1, 3])).tolist() == [0, 1, 0, 0, 1]
+    with pytest.raises(ValueError, match=r"value 0 is outside 1..3"):
+        encoder.encode(np.array([1, 0]))
+    with pytest.raises(ValueError, match=r"integers of shape \(2,\)"):
+        encoder.encode(np.array([1, 1, 1]))
+
+
+def test_multibinary_is_a_group_of_two_per_bit():
+    encoder = ObservationEncoder(gym.spaces.MultiBinary(2))
+    assert encoder.encode(np.array([1, 0], dtype=np.int8)).tolist() == [0, 1, 1, 0]
+    with pytest.raises(ValueError, match=r"value 2 is outside 0..1"):
+        encoder.encode(np.array([2, 0]))
+
+
+def test_tuple_is_its_parts_in_order():
+    space = gym.spaces.Tuple((gym.spaces.Discrete(2), gym.spaces.Box(0.0, 2.0, shape=(1,))))
+    encoder = ObservationEncoder(space)
+    # Continuous components first, then their complements, then the one-hot codes.
+    assert encoder.encode((1, np.array([0.5]))).tolist() == [0.25, 0.75, 0.0, 1.0]
+    assert encoder.labels == ["obs[0]=0", "obs[0]=1", "obs[1][0]"]
+    with pytest.raises(ValueError, match="a Tuple of 2 parts"):
+        encoder.encode((1,))
+
+
+def test_dict_is_its_parts_in_key_order():
+    space = gym.spaces.Dict({"pos": gym.spaces.Discrete(3), "speed": gym.spaces.Box(0.0, 1.0)})
+    encoder = ObservationEncoder(space)
+    assert encoder.encode({"pos": 2, "speed": np.array([0.1])}).tolist() == pytest.approx(
+        [0.1, 0.9, 0, 0, 1]
+    )
+    with pytest.raises(ValueError, match=r"a dict with keys \['pos', 'speed'\], got \['pos'\]"):
+        encoder.encode({"pos": 2})
+
+
+def test_an_unsupported_space_says_what_to_do():
+    with pytest.raises(ValueError, match="cannot encode a Text .*FlattenObservation"):
+        ObservationEncoder(gym.spaces.Text(5))
+
+
+def test_rules_read_blackjack_with_labels_from_the_space():
+    env = gym.make("Blackjack-v1")
+    agent = make_agent("td-falcon", env, seed=0)
+    obs, info = env.reset(seed=0)
+    next_obs, reward, terminated, truncated, info = env.step(0)
+    agent.observe(obs, 0, reward, next_obs, terminated, truncated, info)
+    (rule,) = agent.rules()
+    names = [name for name, _, _ in rule.conditions]
+    assert names == ["obs[0]", "obs[1]", "obs[2]"]
+    assert [low for _, low, _ in rule.conditions] == [float(v) for v in obs]
+    assert str(rule).startswith(f"IF obs[0] = {obs[0]} AND obs[1] = {obs[1]}")
+
+
+def test_a_dict_agent_saves_and_loads(tmp_path):
+    space = gym.spaces.Dict({"a": gym.spaces.MultiDiscrete([2, 2]), "b": gym.spaces.MultiBinary(1)})
+    agent = FalconAgent(space, gym.spaces.Discrete(2), seed=0)
+    obs = {"a": np.array([1, 0]), "b": np.array([1], dtype=np.int8)}
+    agent.observe(obs, 1, 0.5, obs, False, False, {})
+    loaded = flfalcon.load_agent(agent.save(tmp_path / "dict.npz"))
+    assert loaded.observation_space == space
+    assert [str(r) for r in loaded.rules()] == [str(r) for r in agent.rules()]
+
+
+# ---------------------------------------------------------------- actions (issue 18, item 10)
+
+
+class _ShiftedActions(gym.Env):
+    """Discrete(3, start=1) actions; stepping with anything else raises, as a strict env does."""
+
+    observation_space = gym.spaces.Discrete(2)
+    action_space = gym.spaces.Discrete(3, start=1)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return 0, {}
+
+    def step(self, action):
+        if not self.action_space.contains(action):
+            raise AssertionError(f"action {action!r} is outside {self.action_space}")
+        self.t += 1
+        return self.t % 2, float(action == 3), self.t >= 5, False, {}
+
+
+@pytest.mark.parametrize(
+    "preset", ["td-falcon", "fl-falcon-polarizedq", "q-learning", "monte-carlo"]
+)
+def test_actions_of_a_shifted_discrete_space_stay_inside_it(preset, tmp_path):
+    env = _ShiftedActions()
+    agent = make_agent(preset, env, seed=0)
+    agent.learn(env, trials=20, seed=0)
+    obs, info = env.reset()
+    assert {agent.predict(obs, info, deterministic=False) for _ in range(30)} <= {1, 2, 3}
+    with pytest.raises(ValueError, match=r"action must be an integer in 1..3, got 0"):
+        agent.observe(obs, 0, 0.0, obs, False, False, info)
+    loaded = flfalcon.load_agent(agent.save(tmp_path / "shifted.npz"))
+    assert loaded.action_space == gym.spaces.Discrete(3, start=1)
+    assert loaded.predict(obs, info) == agent.predict(obs, info)
+
+
+def test_action_encoder_maps_both_ways():
+    actions = ActionEncoder(gym.spaces.Discrete(4, start=-2))
+    assert [actions.action(i) for i in range(4)] == [-2, -1, 0, 1]
+    assert actions.index(np.int64(1)) == 3
+    with pytest.raises(ValueError, match="needs a Discrete action space, got Box.*Discretize"):
+        ActionEncoder(gym.spaces.Box(0, 1))
+
+
+# ---------------------------------------------------------------- trials that end
+
+
+class _Endless(gym.Env):
+    """An environment that never ends an episode on its own."""
+
+    observation_space = gym.spaces.Discrete(1)
+    action_space = gym.spaces.Discrete(2)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return 0, {}
+
+    def step(self, action):
+        return 0, 0.0, False, False, {}
+
+
+def test_the_step_cap_ends_an_endless_trial():
+    agent = make_agent("td-falcon", _Endless(), seed=0)
+    history = agent.learn(_Endless(), trials=2, max_trial_steps=7)
+    assert history.column("steps").tolist() == [7, 7]
+    assert history.column("outcome").tolist() == ["timeout", "timeout"]
+
+
+def test_an_env_without_a_time_limit_gets_the_default_cap():
+    agent = make_agent("monte-carlo", _Endless(), seed=0)
+    assert agent.learn(_Endless(), trials=1)[0].steps == DEFAULT_MAX_TRIAL_STEPS
+
+
+def test_the_envs_time_limit_is_respected():
+    env = gym.wrappers.TimeLimit(_Endless(), max_episode_steps=12)
+    agent = make_agent("monte-carlo", env, seed=0)
+    assert agent.learn(env, trials=1)[0].steps == 12
+    assert agent.learn(env, trials=1, max_trial_steps=5)[0].steps == 5
+    with pytest.raises(ValueError, match="max_trial_steps must be a positive integer"):
+        agent.learn(env, trials=1, max_trial_steps=0)
+
+
+# ---------------------------------------------------------------- learning, seeded
+
+
+def _mean_return(preset, env_id, trials, seeds, last, **kwargs):
+    means = []
+    for seed in seeds:
+        env = gym.make(env_id, **kwargs)
+        agent = make_agent(preset, env, seed=seed)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # running-bounds clipping notices
+            history = agent.learn(env, trials=trials, seed=100 + seed)
+        means.append(history.column("episode_return")[-last:].mean())
+    return float(np.mean(means))
+
+
+def test_polarizedq_beats_random_on_cliffwalking():
+    """Rewards outside [0, 1] (-1 a step, -100 at the cliff), generic defaults, 200-step cap."""
+    kwargs = {"max_episode_steps": 200}
+    learned = _mean_return("fl-falcon-polarizedq", "CliffWalking-v1", 150, (0, 1), 30, **kwargs)
+    random = _mean_return("monte-carlo", "CliffWalking-v1", 150, (0, 1), 30, **kwargs)
+    # Random loses about -1,900 per 200 steps; the learner must do at least 2x better.
+    assert learned > random / 2, (learned, random)
+
+
+def test_td_falcon_beats_random_on_cartpole_with_running_bounds():
+    learned = _mean_return("td-falcon", "CartPole-v1", 150, (0, 1), 30)
+    random = _mean_return("monte-carlo", "CartPole-v1", 150, (0, 1), 30)
+    # Random balances about 22 steps; the learner must balance at least twice as long.
+    assert learned > 2 * random, (learned, random)
