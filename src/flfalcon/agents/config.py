@@ -140,7 +140,8 @@ class FalconConfig(ParameterSet):
     reward_field_update: str = "template"  # "template": the preset's rule; "assign": R = (Q, 1 - Q)
     td_update: str = "bounded"  # "bounded": eq. (2); "plain": Q + α TD (rules.mapped_q_update)
     # Exploiting: "direct_code_access" (Algorithm 2) or "q_values": the best Q(s, a) over the
-    # actions, an action no node has learned at s counting initial_q (optimism reaches it).
+    # actions, an action no node has learned at s counting initial_q (optimism reaches it);
+    # with "q_values" the TD step (3) reads Q(s, a) and max Q(s', .) the same way.
     action_selection: str = "direct_code_access"
     epsilon_schedule: str = "trials"  # epsilon_decay is subtracted after every trial or "steps"
     observation_bounds: tuple | None = None  # (low, high) to scale a Box by, instead of its own

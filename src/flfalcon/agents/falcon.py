@@ -378,6 +378,9 @@ class FalconAgent(Agent):
         # does not change before LEARN, so s's encoding and overlaps hold until then.
         x, state_norm, state_overlap = self._state(obs)
         q = self._q_lookup(state_overlap, state_norm, action)
+        known = c.action_selection == "q_values"  # one reading of Q for acting and learning
+        if known:
+            q = float(self.known_q_values(obs)[action])
         if terminated:
             self.encoder.encode(next_obs)  # only checked: a terminal state is never looked up
             next_max = (
@@ -388,7 +391,10 @@ class FalconAgent(Agent):
         else:
             mask = action_mask_of(info, self.n_actions)
             _, next_norm, next_overlap = self._state(next_obs)
-            next_q = self._q_all(next_overlap, next_norm)
+            if known:
+                next_q = self.known_q_values(next_obs)
+            else:
+                next_q = self._q_all(next_overlap, next_norm)
             next_max = float(next_q[mask].max() if mask.any() else next_q.max())
 
         # 2. Bounded Q-learning, (2)(3).
