@@ -3,9 +3,10 @@
     python docs/experiments/classic_ablations.py > docs/figures/classic_ablations.md
 
 For each variant: the generic defaults (``flfalcon.agents.presets.GENERIC_DEFAULTS``, applied by
-``make_agent``) with one parameter changed, 3 seeds. Reported: the mean return of the last 20
-training trials, the mean return of the greedy policy (``predict``) on 20 fresh episodes after
-training, and the final code population, each the mean over seeds.
+``make_agent``) with one parameter changed, 2 seeds (the machine is shared; docs/classic.md).
+Reported: the mean return of the last 20 training trials, the mean return of the greedy policy
+(``predict``) on 20 fresh episodes after training, and the final code population, each the
+mean over seeds.
 """
 
 from __future__ import annotations
@@ -19,15 +20,14 @@ import numpy as np
 
 import flfalcon
 
-SEEDS = (0, 1, 2)
+SEEDS = (0, 1)
 CLIFF = ("CliffWalking-v1", {"max_episode_steps": 200}, 100)
 CARTPOLE = ("CartPole-v1", {}, 100)
+FROZEN = ("FrozenLake-v1", {"is_slippery": False, "max_episode_steps": 100}, 300)
 
 VARIANTS = [
-    # (environment, preset, what is changed, overrides)
+    # (environment, preset, what is changed, overrides); the most telling first
     (CLIFF, "td-falcon", "generic defaults", {}),
-    (CLIFF, "td-falcon", "discount 0.5 (Table I)", {"discount": 0.5}),
-    (CLIFF, "td-falcon", "initial_q 0.5 (Table I)", {"initial_q": 0.5}),
     (CLIFF, "td-falcon", "terminal_values outcome (SPEC §2)", {"terminal_values": "outcome"}),
     (CLIFF, "td-falcon", "td_update bounded (eq. 2)", {"td_update": "bounded"}),
     (
@@ -36,6 +36,25 @@ VARIANTS = [
         "reward_field_update template (eq. 1)",
         {"reward_field_update": "template"},
     ),
+    (CLIFF, "td-falcon", "initial_q 0.5 (Table I)", {"initial_q_rule": "fixed", "initial_q": 0.5}),
+    (CLIFF, "td-falcon", "initial_q 1.0", {"initial_q_rule": "fixed", "initial_q": 1.0}),
+    (FROZEN, "td-falcon", "generic defaults", {}),
+    (FROZEN, "td-falcon", "initial_q 0.5 (Table I)", {"initial_q_rule": "fixed", "initial_q": 0.5}),
+    (FROZEN, "td-falcon", "initial_q 1.0", {"initial_q_rule": "fixed", "initial_q": 1.0}),
+    (FROZEN, "monte-carlo", "random", {}),
+    (CLIFF, "q-learning", "Q-learning, its own settings", {}),
+    (CLIFF, "monte-carlo", "random", {}),
+    (CARTPOLE, "monte-carlo", "random", {}),
+    (CLIFF, "fl-falcon-polarizedq", "generic defaults", {}),
+    (
+        CLIFF,
+        "fl-falcon-polarizedq",
+        "polarity_rule reward_increase (SPEC §2)",
+        {"polarity_rule": "reward_increase"},
+    ),
+    (CARTPOLE, "td-falcon", "generic defaults", {}),
+    (CARTPOLE, "td-falcon", "state_vigilance 0.85", {"state_vigilance": 0.85}),
+    (CLIFF, "td-falcon", "discount 0.5 (Table I)", {"discount": 0.5}),
     (
         CLIFF,
         "td-falcon",
@@ -44,19 +63,6 @@ VARIANTS = [
     ),
     (CLIFF, "td-falcon", "action_selection q_values", {"action_selection": "q_values"}),
     (CLIFF, "td-falcon", "pruning off", {"pruning": False}),
-    (CLIFF, "fl-falcon-polarizedq", "generic defaults", {}),
-    (
-        CLIFF,
-        "fl-falcon-polarizedq",
-        "polarity_rule reward_increase (SPEC §2)",
-        {"polarity_rule": "reward_increase"},
-    ),
-    (CLIFF, "q-learning", "Q-learning, its own settings", {}),
-    (CLIFF, "monte-carlo", "random", {}),
-    (CARTPOLE, "td-falcon", "generic defaults", {}),
-    (CARTPOLE, "td-falcon", "state_vigilance 0.85", {"state_vigilance": 0.85}),
-    (CARTPOLE, "td-falcon", "state_vigilance 0.9", {"state_vigilance": 0.9}),
-    (CARTPOLE, "monte-carlo", "random", {}),
 ]
 
 

@@ -139,6 +139,9 @@ class FalconConfig(ParameterSet):
     polarity_rule: str = "reward_increase"  # without info["polarity"]: SPEC §2's rule or "td_error"
     reward_field_update: str = "template"  # "template": the preset's rule; "assign": R = (Q, 1 - Q)
     td_update: str = "bounded"  # "bounded": eq. (2); "plain": Q + α TD (rules.mapped_q_update)
+    # "fixed": initial_q as given; "zero_return": initial_q is kept at the mapped value of a
+    # return of 0 (rules.terminal_value), and follows an observed map as it widens.
+    initial_q_rule: str = "fixed"
     # Exploiting: "direct_code_access" (Algorithm 2) or "q_values": the best Q(s, a) over the
     # actions, an action no node has learned at s counting initial_q (optimism reaches it);
     # with "q_values" the TD step (3) reads Q(s, a) and max Q(s', .) the same way.
@@ -275,6 +278,7 @@ GENERAL_CHOICES = {
     "reward_field_update": ("template", "assign"),
     "epsilon_schedule": ("trials", "steps"),
     "td_update": ("bounded", "plain"),
+    "initial_q_rule": ("fixed", "zero_return"),
     "action_selection": ("direct_code_access", "q_values"),
 }
 

@@ -17,6 +17,7 @@ template rows. That gives bit-for-bit the search :meth:`FusionART.search` would 
 
 from __future__ import annotations
 
+import dataclasses
 import numbers
 from dataclasses import dataclass
 
@@ -102,6 +103,8 @@ class FalconAgent(Agent):
         super().__init__(action_space, seed)
         self.config = config if config is not None else FalconConfig()
         self.config.validate()
+        if self.config.initial_q_rule == "zero_return":  # the agent moves initial_q: a copy
+            self.config = dataclasses.replace(self.config)
         self.observation_space = observation_space
         self.one_hot_groups = tuple(tuple(int(v) for v in g) for g in one_hot_groups)
         c = self.config
@@ -146,6 +149,7 @@ class FalconAgent(Agent):
         self._reward_row = self.encoder.size + self.n_actions
         self._encoded: dict[tuple, tuple[np.ndarray, float]] = {}
         self.rewards = RewardScaler(c.reward_range, c.discount)
+        self._follow_reward_map()
 
     # ------------------------------------------------------------------ properties
 
@@ -373,6 +377,7 @@ class FalconAgent(Agent):
         polarity = self._polarity(reward, success, info)
         # The reward as (3) needs it: as it is, or mapped into [0, 1 - γ] (rules/reward_scaling).
         scaled = self.rewards.scaled(reward, net)
+        self._follow_reward_map()
 
         # 1. Q(s, a) and max_a' Q(s', a'), the latter over the valid actions of s'. The network
         # does not change before LEARN, so s's encoding and overlaps hold until then.
@@ -467,6 +472,11 @@ class FalconAgent(Agent):
         super().end_trial()
 
     # ------------------------------------------------------------------ any environment
+
+    def _follow_reward_map(self) -> None:
+        """With ``initial_q_rule="zero_return"``: initial_q is the mapped value of return 0."""
+        if self.config.initial_q_rule == "zero_return":
+            self.config.initial_q = self.rewards.terminal_value
 
     def known_q_values(self, obs) -> np.ndarray:
         """Q(s, a) of every action from nodes that learned a at s; ``initial_q`` for the rest.

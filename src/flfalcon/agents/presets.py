@@ -136,7 +136,7 @@ _PRESET_LIST = (
 #: Minefield and Pursuit-Evasion the presets keep Table I's values.
 GENERIC_DEFAULTS: dict[str, Any] = {
     "discount": 0.9,
-    "initial_q": 1.0,  # optimistic: the top of the mapped range
+    "initial_q_rule": "zero_return",  # Q-learning's 0, mapped
     "terminal_values": "no_further_reward",
     "polarity_rule": "td_error",
     "reward_field_update": "assign",
