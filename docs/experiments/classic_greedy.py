@@ -1,6 +1,8 @@
 """The greedy policy after the classic suite's training, on Taxi-v4 and CliffWalking-v1.
 
-    python docs/experiments/classic_greedy.py > docs/figures/classic_greedy.md
+    python docs/experiments/classic_greedy.py [RUNS] > docs/figures/classic_greedy.md
+
+RUNS (default: all of the experiment's) limits the runs, the first RUNS of the suite's.
 
 Issue 13's floor: on Taxi-v4 and CliffWalking-v1 the greedy policy of ``fl-falcon-polarizedq``
 (``predict``, on fresh episodes) reaches the optimal return, about +8 and -13, within the suite's
@@ -13,6 +15,7 @@ range, and how many runs reach the optimum (Taxi: a mean of at least 7; CliffWal
 
 from __future__ import annotations
 
+import sys
 import warnings
 
 import gymnasium as gym
@@ -23,7 +26,7 @@ from flfalcon.experiments.classic import classic_experiments
 from flfalcon.experiments.seeds import run_seeds
 
 ENVIRONMENTS = {"taxi": 7.0, "cliffwalking": -13.0}  # what counts as optimal
-SYSTEMS = ("fl-falcon-polarizedq", "td-falcon", "q-learning")
+SYSTEMS = ("fl-falcon-polarizedq", "q-learning")
 
 
 def greedy_return(agent, experiment, episodes=100, seed=10_000) -> float:
@@ -42,6 +45,7 @@ def greedy_return(agent, experiment, episodes=100, seed=10_000) -> float:
 
 def main() -> None:
     warnings.simplefilter("ignore", RuntimeWarning)
+    limit = int(sys.argv[1]) if len(sys.argv) > 1 else None
     print(
         "| environment | system | trials | greedy return, mean over runs | range | runs optimal |"
     )
@@ -54,7 +58,7 @@ def main() -> None:
             if system.preset not in SYSTEMS:
                 continue
             returns = []
-            for k in range(1, experiment.runs + 1):
+            for k in range(1, min(experiment.runs, limit or experiment.runs) + 1):
                 seeds = run_seeds(experiment.seed, k)
                 env = gym.make(experiment.env_id, **experiment.env_kwargs)
                 agent = flfalcon.make_agent(
