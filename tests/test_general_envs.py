@@ -394,3 +394,39 @@ def test_td_falcon_beats_random_on_cartpole_with_running_bounds():
     # Random balances about 21 steps. 150 trials are about 3,500 steps, little for CartPole
     # (docs/classic.md): the learner must balance at least 10 % longer (it does about 20 %).
     assert learned > 1.1 * random, (learned, random)
+
+
+# ---------------------------------------------------------------- the classic suite
+
+
+def test_the_classic_suite_has_every_environment_and_system_of_the_issue():
+    from flfalcon.experiments.classic import classic_experiments
+
+    experiments = {e.env_id: e for _, e in classic_experiments()}
+    assert set(experiments) == {
+        "Taxi-v4",
+        "CliffWalking-v1",
+        "FrozenLake-v1",
+        "FrozenLake8x8-v1",
+        "CartPole-v1",
+        "MountainCar-v0",
+        "Acrobot-v1",
+        "Blackjack-v1",
+        "flfalcon/MiniGridSymbolic-v0",
+    }
+    falcon = {"td-falcon", "fl-falcon-polarizedq", "fl-falcon-estq", "monte-carlo"}
+    for env_id, e in experiments.items():
+        assert e.runs >= 10
+        presets = {s.preset for s in e.systems}
+        discrete = env_id not in ("CartPole-v1", "MountainCar-v0", "Acrobot-v1")
+        assert presets == (falcon | {"q-learning"} if discrete else falcon), env_id
+        assert all(not s.overrides for s in e.systems)  # the generic defaults, untouched
+
+
+def test_first_trial_reaching_a_return_by_hand():
+    from flfalcon.experiments.classic import first_trial_reaching_return
+
+    returns = np.array([0.0, 10.0, 20.0, 30.0])
+    assert first_trial_reaching_return(returns, 15.0, 2) == 3  # mean of trials 2-3 is 15
+    assert first_trial_reaching_return(returns, 26.0, 2) is None
+    assert first_trial_reaching_return(returns[:1], 0.0, 2) is None
