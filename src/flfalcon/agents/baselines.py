@@ -71,28 +71,21 @@ def state_key(obs, dtype=None) -> bytes:
 
 
 def state_key_width(space: gym.spaces.Space) -> int:
-    """Bytes of one state key: an observation in the space's dtype (:func:`state_key`)."""
+    """Bytes of one state key (:meth:`ObservationEncoder.key`): an observation in the space's
+    dtype for a Box or Discrete space, its flat values for any other."""
+    if not isinstance(space, gym.spaces.Box | gym.spaces.Discrete):
+        return len(ObservationEncoder(space).key(space.sample()))
     return np.zeros(space.shape or (), dtype=space.dtype).nbytes
 
 
 def observation_check(space: gym.spaces.Space):
     """A function that raises ``ValueError``, saying what is wrong, for a bad observation.
 
-    Observations recur (a fixed minefield has only so many), so the exact ones already found
-    valid are remembered and not checked again.
+    The checks are the FALCON encoder's (one module reads spaces). Observations recur (a fixed
+    minefield has only so many), so the exact ones already found valid are remembered and not
+    checked again.
     """
-    try:
-        check = ObservationEncoder(space).encode  # bounded Box, Discrete: the FALCON checks
-    except ValueError:  # any other space: its own contains()
-
-        def check(obs) -> None:
-            try:
-                inside = space.contains(np.asarray(obs, dtype=space.dtype))
-            except (TypeError, ValueError):
-                inside = False
-            if not inside:
-                raise ValueError(f"observation {obs!r} is outside the observation space {space}")
-
+    check = ObservationEncoder(space).check
     valid: set[tuple] = set()
 
     def remembering_check(obs) -> None:
@@ -122,7 +115,7 @@ class QLearningAgent(Agent):
         super().__init__(action_space, seed)
         self.observation_space = observation_space
         self._check = observation_check(observation_space)
-        self._key_dtype = getattr(observation_space, "dtype", None)
+        self._key = ObservationEncoder(observation_space).key
         self.config = config if config is not None else QLearningConfig()
         self.config.validate()
         self._epsilon = float(self.config.initial_epsilon)
@@ -144,11 +137,11 @@ class QLearningAgent(Agent):
 
     def q_values(self, obs) -> np.ndarray:
         self._check(obs)
-        row = self.table.get(state_key(obs, self._key_dtype))
+        row = self.table.get(self._key(obs))
         return row[0].copy() if row is not None else np.full(self.n_actions, self.config.initial_q)
 
     def _greedy(self, obs, mask, deterministic: bool) -> tuple[int, bool]:
-        row = self.table.get(state_key(obs, self._key_dtype))
+        row = self.table.get(self._key(obs))
         if row is None or not row[1].any():
             return -1, False
         q = np.where(mask, row[0], -np.inf) if mask.any() else row[0]
@@ -192,7 +185,7 @@ class QLearningAgent(Agent):
             mask = action_mask_of(info, self.n_actions)
             next_q = self.q_values(next_obs)
             next_max = float(next_q[mask].max() if mask.any() else next_q.max())
-        key = state_key(obs, self._key_dtype)
+        key = self._key(obs)
         row = self.table.get(key)
         if row is None:
             row = (np.full(self.n_actions, c.initial_q), np.zeros(self.n_actions, dtype=bool))

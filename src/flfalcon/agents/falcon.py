@@ -17,6 +17,7 @@ template rows. That gives bit-for-bit the search :meth:`FusionART.search` would 
 
 from __future__ import annotations
 
+import dataclasses
 import numbers
 from dataclasses import dataclass
 
@@ -35,6 +36,7 @@ from flfalcon.agents.base import (
 )
 from flfalcon.agents.config import FalconConfig
 from flfalcon.agents.encoding import ObservationEncoder, observation_key
+from flfalcon.agents.rewards import RewardScaler
 from flfalcon.art import UNCOMMITTED, FusionART, norm
 from flfalcon.rules import (
     QPolarState,
@@ -45,7 +47,9 @@ from flfalcon.rules import (
     certainty_q,
     default_polarity,
     downward_vigilance,
+    mapped_q_update,
     qpolar_step,
+    td_error_polarity,
     temporal_difference_error,
 )
 
@@ -81,8 +85,8 @@ class FalconAgent(Agent):
 
     Parameters
     ----------
-    observation_space : a bounded ``Box`` or a ``Discrete`` space.
-    action_space : a ``Discrete`` space.
+    observation_space : any space :class:`~flfalcon.agents.encoding.ObservationEncoder` takes.
+    action_space : a ``Discrete`` space (any ``start``).
     config : the hyperparameters; Table I defaults when omitted.
     seed : seeds the agent's own generator (exploration and tie-breaks).
     one_hot_groups : observation components that are one-hot codes, left uncomplemented.
@@ -101,14 +105,22 @@ class FalconAgent(Agent):
         super().__init__(action_space, seed)
         self.config = config if config is not None else FalconConfig()
         self.config.validate()
+        if self.config.initial_q_rule == "zero_return":  # the agent moves initial_q: a copy
+            self.config = dataclasses.replace(self.config)
         self.observation_space = observation_space
         self.one_hot_groups = tuple(tuple(int(v) for v in g) for g in one_hot_groups)
+        c = self.config
+        # one_hot_coding reads the one-hot groups a Box declares (the paper's domains). A
+        # Discrete part is always plain one-hot: complement-coded, two of its n values would
+        # match at (n - 2) / n, above any usual ρ^1 once n > 40 (Taxi has 500).
         self.encoder = ObservationEncoder(
             observation_space,
-            self.one_hot_groups if self.config.one_hot_coding == "plain" else (),
+            self.one_hot_groups if c.one_hot_coding == "plain" else (),
+            labels=observation_labels,
+            bounds=c.observation_bounds,
+            running_bounds_steps=c.running_bounds_steps,
         )
         self.observation_labels = observation_labels
-        c = self.config
         self.network = FusionART(
             (self.encoder.size, self.n_actions, 2),
             choice_parameters=c.choice_parameters,
@@ -145,6 +157,7 @@ class FalconAgent(Agent):
         # The compiled step (falcon_step) runs act's DCA and all of observe in one call each,
         # with identical results; the numpy kernel keeps the readable step below as reference.
         self._compiled = falcon_step.AVAILABLE and self.network.kernel == "numba"
+        self.rewards = RewardScaler(c.reward_range, c.discount)
         if self._compiled:
             self._step_floats, self._step_ints = falcon_step.parameter_vectors(c, self.network)
             self._network_parameters = self.network.kernel_parameters()
@@ -152,6 +165,7 @@ class FalconAgent(Agent):
             # revision the buffer is exact for]; the two most recently used states.
             self._buffers: dict = {}
             self._all_valid = np.ones(self.n_actions, dtype=bool)
+        self._follow_reward_map()
 
     # ------------------------------------------------------------------ properties
 
@@ -222,7 +236,8 @@ class FalconAgent(Agent):
         if encoded is None:
             x = self.encoder.encode(obs)
             encoded = (x, float(norm(x)))
-            if key is not None:
+            # Running bounds still growing: the same observation may encode otherwise later.
+            if key is not None and self.encoder.frozen:
                 if len(self._encoded) >= _ENCODED_STATES:
                     self._encoded.clear()
                 self._encoded[key] = encoded
@@ -369,6 +384,9 @@ class FalconAgent(Agent):
         if self.rng.random() < self._epsilon:
             self._count_step(exploited=False)
             return self._explore(obs, mask)
+        if self.config.action_selection == "q_values":
+            self._count_step(exploited=True)
+            return self._best_q_action(obs, mask, deterministic=False)
         node = self._direct_code_access(obs)
         if node != UNCOMMITTED:
             action = self._best_action_of(node, deterministic=False)
@@ -385,6 +403,9 @@ class FalconAgent(Agent):
         if self.rng.random() < self._epsilon:
             self._count_step(exploited=False)
             return self._explore(obs, mask)
+        if self.config.action_selection == "q_values":
+            self._count_step(exploited=True)
+            return self._best_q_action(obs, mask, deterministic=False)
         net = self.network
         alphas, gammas, sizes, _ = self._network_parameters
         weights, weight_norms, _, _ = net.node_arrays()
@@ -418,6 +439,8 @@ class FalconAgent(Agent):
         are drawn at random from the agent's generator.
         """
         mask = action_mask_of(info, self.n_actions)
+        if self.config.action_selection == "q_values":
+            return self._best_q_action(obs, mask, deterministic)
         node = self._direct_code_access(obs)
         if node != UNCOMMITTED:
             action = self._best_action_of(node, deterministic)
@@ -436,6 +459,8 @@ class FalconAgent(Agent):
             if not isinstance(polarity, numbers.Real | np.bool_) or polarity not in (0, 1):
                 raise ValueError(f"info['polarity'] must be 0, 1 or None, got {polarity!r}")
             return int(polarity)
+        if self.config.polarity_rule == "td_error":
+            return -1  # worked out from the TD error, in the step
         return default_polarity(
             reward,
             self._previous_reward,
@@ -463,10 +488,21 @@ class FalconAgent(Agent):
         info = info_dict(info)
         success = outcome_of(info, terminated, truncated, reward) == SUCCESS
         polarity = self._polarity(reward, success, info)
+        # The reward as (3) needs it: as it is, or mapped into [0, 1 - γ] (rules/reward_scaling).
+        scaled = self.rewards.scaled(reward, net)
+        self._follow_reward_map()
+        terminal = (
+            bootstrap_value(0.0, True, success)
+            if c.terminal_values == "outcome"
+            else self.rewards.terminal_value
+        )
+        if c.epsilon_schedule == "steps":
+            self._epsilon = max(self._epsilon - c.epsilon_decay, c.min_epsilon)
         if self._compiled:
             self._observe_compiled(
-                obs, action, reward, next_obs, bool(terminated), truncated, info, success, polarity
-            )
+                obs, action, reward, scaled, terminal, next_obs, bool(terminated), truncated,
+                info, success, polarity,
+            )  # fmt: skip
             return
 
         # 1. Q(s, a) and max_a' Q(s', a'), the latter over the valid actions of s'. The network
@@ -475,7 +511,7 @@ class FalconAgent(Agent):
         q = self._q_lookup(state_overlap, state_norm, action)
         if terminated:
             self.encoder.encode(next_obs)  # only checked: a terminal state is never looked up
-            next_max = bootstrap_value(0.0, True, success)
+            next_max = terminal
         else:
             mask = action_mask_of(info, self.n_actions)
             _, next_norm, next_overlap = self._state(next_obs)
@@ -484,11 +520,15 @@ class FalconAgent(Agent):
 
         # 2. Bounded Q-learning, (2)(3); or, with terminal_update = "assign", the terminal
         # value itself, as the pack's code sets it.
+        td_error = temporal_difference_error(scaled, next_max, q, c.discount)
         if terminated and c.terminal_update == "assign":
             q_new = next_max
-        else:
-            td_error = temporal_difference_error(reward, next_max, q, c.discount)
+        elif c.td_update == "bounded":
             q_new = bounded_q_update(q, td_error, c.td_learning_rate)
+        else:
+            q_new = mapped_q_update(q, td_error, c.td_learning_rate)
+        if polarity < 0:  # polarity_rule "td_error", and the env gave none
+            polarity = td_error_polarity(td_error)
 
         # 3. The Q estimate.
         if c.q_estimate == "qpolar":
@@ -521,6 +561,8 @@ class FalconAgent(Agent):
             _ALL_FIELDS,
             overlaps=(state_overlap, net.component(self._action_row(action)), reward_overlap),
         )
+        if c.reward_field_update == "assign":  # the node holds the latest Q estimate
+            net.assign_field(resonance.node, REWARD, reward_vector)
         self._after_learning(resonance.node, resonance.new_node)
 
         # 6. Confidence reinforcement of the node that learned.
@@ -540,12 +582,14 @@ class FalconAgent(Agent):
         self._previous_reward = None if (terminated or truncated) else reward
 
     def _observe_compiled(
-        self, obs, action, reward, next_obs, terminated, truncated, info, success, polarity
-    ) -> None:
+        self, obs, action, reward, scaled, terminal, next_obs, terminated, truncated, info,
+        success, polarity,
+    ) -> None:  # fmt: skip
         """Steps 1-7 of :meth:`observe` in one compiled call (:mod:`falcon_step`).
 
-        Takes the checked action, reward, outcome and polarity; the action mask of s' and
-        C(s, a) of Certainty-Q are worked out here, in Python, first.
+        Takes the checked action, reward (as given and as (3) uses it), the terminal value,
+        outcome and polarity (-1: from the TD error); the action mask of s' and C(s, a) of
+        Certainty-Q are worked out here, in Python, first.
         """
         c = self.config
         net = self.network
@@ -586,9 +630,9 @@ class FalconAgent(Agent):
             fresh,
             mask,
             action,
-            reward,
+            scaled,
+            terminal,
             polarity,
-            success,
             terminated,
             certainty_value,
             self.qpolar.good,
@@ -607,7 +651,8 @@ class FalconAgent(Agent):
     def end_trial(self) -> None:
         """After a trial: ε decays, nodes age and lose confidence, and weak old nodes go."""
         c = self.config
-        self._epsilon = max(self._epsilon - c.epsilon_decay, c.min_epsilon)
+        if c.epsilon_schedule == "trials":
+            self._epsilon = max(self._epsilon - c.epsilon_decay, c.min_epsilon)
         self.network.decay_confidence()
         if c.age_unit == "trials":
             self.network.grow_older()
@@ -627,8 +672,39 @@ class FalconAgent(Agent):
             "epsilon": self.epsilon,
             "reward_vigilance": self.reward_vigilance,
             "qpolar": [self.qpolar.good, self.qpolar.bad],
+            "running_bounds": self.encoder.bounds_state(),
+            "observed_reward_range": self.rewards.state(),
         }
         return "falcon", entries, self.network.get_state()
+
+    # ------------------------------------------------------------------ any environment
+
+    def _follow_reward_map(self) -> None:
+        """With ``initial_q_rule="zero_return"``: initial_q is the mapped value of return 0.
+
+        An observed reward range widens as rewards come, and the value of a return of 0 moves
+        with it; the compiled step reads initial_q from its parameter vector, kept in step.
+        """
+        if self.config.initial_q_rule == "zero_return":
+            value = self.rewards.terminal_value
+            if value != self.config.initial_q:
+                self.config.initial_q = value
+                if self._compiled:
+                    self._step_floats[falcon_step.F_INITIAL_Q] = value
+
+    def _best_q_action(self, obs, mask: np.ndarray, deterministic: bool) -> int:
+        """The valid action of highest Q(s, a) (:meth:`q_values`); ties random unless told.
+
+        With the paper's lookup an action never learned at s reads ``initial_q``, so an
+        optimistic initial value sends the agent to try it.
+        """
+        q = self.q_values(obs)
+        if mask.any():
+            q = np.where(mask, q, -np.inf)
+        best = np.flatnonzero(q == q.max())
+        if deterministic or best.size == 1:
+            return int(best[0])
+        return int(best[self.rng.integers(best.size)])
 
     # ------------------------------------------------------------------ reading the network
 
@@ -639,27 +715,10 @@ class FalconAgent(Agent):
         node has generalised over (all zeros), are left out: the rule does not depend on them.
         """
         net = self.network
-        encoder = self.encoder
-        labels = self.observation_labels
         templates = net.templates()
         rules = []
         for j in range(net.n_nodes):
-            state = templates[j, : encoder.size]
-            if encoder.kind == "discrete":
-                values = np.flatnonzero(state == 1.0) + encoder.start
-                conditions = [("state", float(v), float(v)) for v in values]
-            else:
-                components = np.concatenate((encoder.continuous, encoder.one_hot))
-                conditions = []
-                for component, (low, high) in zip(
-                    components, encoder.intervals(state), strict=True
-                ):
-                    name = labels[component] if labels is not None else f"x[{component}]"
-                    if component in encoder.one_hot:
-                        if low == 1.0:
-                            conditions.append((name, 1.0, 1.0))
-                    elif low > encoder.low[component] or high < encoder.high[component]:
-                        conditions.append((name, low, high))
+            conditions = self.encoder.conditions(templates[j, : self.encoder.size])
             rules.append(
                 Rule(
                     conditions=tuple(conditions),

@@ -5,10 +5,12 @@ the rest was Python bookkeeping and the fixed cost of four or five separate kern
 one compiled call does what :meth:`FalconAgent.observe` does after its input checks:
 
 1. Q(s, a) and the batched Q(s', ·) lookups (the s' overlap pass too, when it is not cached);
-2. bounded Q-learning (2)(3) or the terminal assignment;
+2. bounded Q-learning (2)(3), or its plain form for mapped rewards, or the terminal assignment;
+   the polarity from the TD error where that rule is in force;
 3. QPolar (4) or Certainty-Q (5); C(s, a) itself comes in from Python, see below;
 4. the PolarizedQ adaptation of ρ^3, (6) or BiReward;
-5. LEARN: the search, then the template update (1) or (7), the overwrite or the commit;
+5. LEARN: the search, then the template update (1) or (7), the overwrite or the commit, and
+   with ``reward_field_update = "assign"`` the reward field set to (Q, 1 - Q);
 6. the confidence reinforcement, the step's ageing, and the patch of the cached overlaps;
 7. the estQ lookup and adaptation.
 
@@ -20,8 +22,9 @@ identical networks; ``tests/test_compiled_step.py`` runs both on whole training 
 
 C(s, a) of eq. (5) is a softmax, and numpy's ``exp`` differs from the C library's in the last bit
 for some inputs on some CPUs: Python computes it with :func:`~flfalcon.rules.certainty` and
-passes it in. Everything the agent checks or derives from the env's values (the reward, the
-polarity, the outcome, the action mask of s') is done in Python before the call too.
+passes it in. Everything the agent checks or derives from the env's values (the reward and its
+map, the polarity, the terminal value, the action mask of s') is done in Python before the call
+too.
 """
 
 from __future__ import annotations
@@ -35,12 +38,13 @@ from flfalcon.art.equations import (
     standard_template_learning_scalar,
 )
 from flfalcon.rules.bounded_q import (
-    bootstrap_value_scalar,
     bounded_q_update_scalar,
     temporal_difference_error_scalar,
 )
 from flfalcon.rules.certainty import certainty_q_scalar
+from flfalcon.rules.polarity import td_error_polarity
 from flfalcon.rules.polarization import qpolar_values
+from flfalcon.rules.reward_scaling import mapped_q_update
 from flfalcon.rules.reward_vigilance import (
     bidirectional_vigilance_scalar,
     downward_vigilance_scalar,
@@ -92,8 +96,10 @@ AVAILABLE = kernels.AVAILABLE
     I_AGE_IN_STEPS,
     I_DCA_STATE_ONLY,
     I_STATE_START,  # 0: the state field's first template row
+    I_PLAIN_TD,  # td_update "plain": Q + α TD, for mapped rewards
+    I_ASSIGN_REWARD_FIELD,  # reward_field_update "assign"
     N_INT_PARAMETERS,
-) = range(15)
+) = range(17)
 
 Q_ESTIMATE_CODES = {"bounded": 0, "qpolar": 1, "certainty": 2}
 ADAPTATION_CODES = {"none": 0, "downward": 1, "bidirectional": 2}
@@ -135,6 +141,8 @@ def parameter_vectors(config, network) -> tuple[np.ndarray, np.ndarray]:
     ints[I_REINFORCE_NEW_NODES] = c.reinforce_new_nodes
     ints[I_AGE_IN_STEPS] = c.age_unit == "steps"
     ints[I_DCA_STATE_ONLY] = c.dca_choice_fields == "state"
+    ints[I_PLAIN_TD] = c.td_update == "plain"
+    ints[I_ASSIGN_REWARD_FIELD] = c.reward_field_update == "assign"
     return floats, ints
 
 
@@ -276,8 +284,8 @@ def _build(digest):
         next_mask,
         action,
         reward,
+        terminal_value,
         polarity,
-        success,
         terminated,
         certainty_value,
         good,
@@ -285,6 +293,9 @@ def _build(digest):
         reward_vigilance,
     ):
         """One learning step; returns (n, node, new node, Q_g, Q_b, ρ^3) after it.
+
+        ``reward`` is the reward (3) uses (mapped, where a map is in force), ``terminal_value``
+        the value after a terminal step, and ``polarity`` -1 where it comes from the TD error.
 
         ``state_overlap`` and ``next_overlap`` are capacity-long buffers, exact for the first n
         nodes (``next_overlap`` once computed here when ``next_fresh``); both come back exact for
@@ -313,7 +324,7 @@ def _build(digest):
             )
             q = _q_value(weights, node, fp, ip)
         if terminated:
-            next_max = bootstrap_value_scalar(0.5, terminated, success)  # 0.5: unread here
+            next_max = terminal_value
         else:
             if next_fresh:
                 kernels.field_overlap_into(
@@ -334,11 +345,15 @@ def _build(digest):
             )
 
         # 2. Bounded Q-learning, or the terminal value assigned.
+        td_error = temporal_difference_error_scalar(reward, next_max, q, fp[F_DISCOUNT])
         if terminated and ip[I_TERMINAL_ASSIGN]:
             q_new = next_max
+        elif ip[I_PLAIN_TD]:
+            q_new = mapped_q_update(q, td_error, fp[F_TD_RATE])
         else:
-            td_error = temporal_difference_error_scalar(reward, next_max, q, fp[F_DISCOUNT])
             q_new = bounded_q_update_scalar(q, td_error, fp[F_TD_RATE])
+        if polarity < 0:
+            polarity = td_error_polarity(td_error)
 
         # 3. The Q estimate.
         if ip[I_Q_ESTIMATE] == 1:
@@ -425,6 +440,9 @@ def _build(digest):
                     weights[i, node] = standard_template_learning_scalar(
                         inputs[i], weights[i, node], column_rates[i]
                     )
+            if ip[I_ASSIGN_REWARD_FIELD]:
+                weights[reward_row, node] = q_new
+                weights[reward_row + 1, node] = 1.0 - q_new
             column = np.empty(size)
             for i in range(size):
                 column[i] = weights[i, node]

@@ -61,6 +61,22 @@ def describe_bytes(n: int) -> str:
 
 
 def space_to_json(space: gym.spaces.Space) -> dict[str, Any]:
+    if isinstance(space, gym.spaces.MultiDiscrete):
+        return {
+            "type": "MultiDiscrete",
+            "nvec": np.asarray(space.nvec).tolist(),
+            "start": np.asarray(space.start).tolist(),
+        }
+    if isinstance(space, gym.spaces.MultiBinary):
+        return {"type": "MultiBinary", "n": np.asarray(space.n).tolist()}
+    if isinstance(space, gym.spaces.Tuple):
+        return {"type": "Tuple", "spaces": [space_to_json(s) for s in space.spaces]}
+    if isinstance(space, gym.spaces.Dict):
+        return {
+            "type": "Dict",
+            "keys": list(space.spaces),
+            "spaces": [space_to_json(s) for s in space.spaces.values()],
+        }
     if isinstance(space, gym.spaces.Discrete):
         return {"type": "Discrete", "n": int(space.n), "start": int(space.start)}
     if isinstance(space, gym.spaces.Box):
@@ -74,8 +90,16 @@ def space_to_json(space: gym.spaces.Space) -> dict[str, Any]:
     raise ValueError(f"cannot save an agent for a {type(space).__name__} space")
 
 
-def space_from_json(data: dict[str, Any]) -> gym.spaces.Space:
-    kind = data.get("type")
+#: Parts a Tuple or Dict observation space of a model file may have, in all (a bound on work).
+MAX_SPACE_PARTS = 10_000
+
+
+def space_from_json(data: dict[str, Any], _budget: list[int] | None = None) -> gym.spaces.Space:
+    budget = [MAX_SPACE_PARTS] if _budget is None else _budget
+    budget[0] -= 1
+    if budget[0] < 0:
+        raise ValueError(f"an observation space may have at most {MAX_SPACE_PARTS} parts")
+    kind = data.get("type") if isinstance(data, dict) else None
     if kind == "Discrete":
         return gym.spaces.Discrete(int(data["n"]), start=int(data.get("start", 0)))
     if kind == "Box":
@@ -86,7 +110,28 @@ def space_from_json(data: dict[str, Any]) -> gym.spaces.Space:
         low = np.asarray(data["low"], dtype=dtype).reshape(shape)
         high = np.asarray(data["high"], dtype=dtype).reshape(shape)
         return gym.spaces.Box(low, high, shape, dtype=dtype)
-    raise ValueError(f"unknown observation space type {kind!r}")
+    if kind == "MultiDiscrete":
+        return gym.spaces.MultiDiscrete(
+            np.asarray(data["nvec"], dtype=np.int64), start=np.asarray(data["start"], np.int64)
+        )
+    if kind == "MultiBinary":
+        return gym.spaces.MultiBinary(data["n"])
+    if kind in ("Tuple", "Dict"):
+        parts = data.get("spaces")
+        if not isinstance(parts, list):
+            raise ValueError(f"a {kind} space needs a list of spaces, got {_short(parts)}")
+        spaces = [space_from_json(p, budget) for p in parts]
+        if kind == "Tuple":
+            return gym.spaces.Tuple(spaces)
+        keys = data.get("keys")
+        if not (
+            isinstance(keys, list)
+            and len(keys) == len(spaces)
+            and all(isinstance(k, str) for k in keys)
+        ):
+            raise ValueError(f"a Dict space needs one string key per part, got {_short(keys)}")
+        return gym.spaces.Dict(dict(zip(keys, spaces, strict=True)))
+    raise ValueError(f"unknown observation space type {_short(kind)}")
 
 
 # ---------------------------------------------------------------- the environment

@@ -8,6 +8,7 @@ fails any check raises :class:`ModelFileError` naming the file; loading never ru
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -30,6 +31,7 @@ from flfalcon.agents.model_file import (
     MAX_MODEL_MEMORY,
     ModelArchive,
     ModelFileError,
+    _short,
     check_env_spec,
     open_model,
     space_from_json,
@@ -189,6 +191,8 @@ def _build(archive: ModelArchive, max_memory: int) -> Agent:
         if bad > good:  # QPolar keeps Q_b below Q_g
             raise ValueError(f"header entry 'qpolar' has Q_b = {bad} above Q_g = {good}")
         agent.qpolar = QPolarState(good, bad)
+        _restore_running_bounds(agent, header.get("running_bounds"))
+        _restore_reward_range(agent, header.get("observed_reward_range"))
     elif kind == "q-learning":
         config = QLearningConfig.from_dict(header["config"])
         agent = QLearningAgent(observation_space, action_space, config, seed)
@@ -236,6 +240,45 @@ def _build(archive: ModelArchive, max_memory: int) -> Agent:
     agent._trials_done = header.get("trials_done", 0)
     _set_rng_state(agent, header["rng_state"])
     return agent
+
+
+def _restore_running_bounds(agent: FalconAgent, state: Any) -> None:
+    """The encoder's running bounds, as saved; null when the space has none."""
+    encoder = agent.encoder
+    if state is None:
+        if encoder.running.size:
+            raise ValueError("header entry 'running_bounds' is null, the space has running bounds")
+        return
+    if not encoder.running.size:
+        raise ValueError("header entry 'running_bounds' is set, the space has no running bounds")
+    if not isinstance(state, dict) or set(state) != {"low", "high", "seen"}:
+        raise ValueError(
+            f"header entry 'running_bounds' must be {{low, high, seen}}, got {_short(state)}"
+        )
+    encoder.set_bounds_state(state)
+
+
+def _restore_reward_range(agent: FalconAgent, state: Any) -> None:
+    """The observed reward range, as saved; null unless ``reward_range = "observed"``."""
+    observed = agent.rewards.mode == "observed"
+    if state is None:
+        if observed:
+            raise ValueError("header entry 'observed_reward_range' is null, the agent needs one")
+        return
+    if not observed:
+        raise ValueError("header entry 'observed_reward_range' is set, the agent has no such range")
+    if not (
+        isinstance(state, list)
+        and len(state) == 2
+        and all(type(v) in (int, float) and math.isfinite(v) for v in state)
+        and state[0] <= 0.0 <= 1.0 <= state[1]
+    ):
+        raise ValueError(
+            "header entry 'observed_reward_range' must be [low, high] with low <= 0 and "
+            f"high >= 1, got {_short(state)}"
+        )
+    agent.rewards.set_state(state)
+    agent._follow_reward_map()
 
 
 def _check_network_size(

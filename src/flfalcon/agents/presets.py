@@ -15,6 +15,7 @@ from flfalcon.agents.base import Agent
 from flfalcon.agents.baselines import QLearningAgent, QLearningConfig, RandomAgent
 from flfalcon.agents.config import FalconConfig
 from flfalcon.agents.falcon import FalconAgent
+from flfalcon.agents.rewards import find_reward_range
 
 # BiLearn with β^3 = 1 would be eq. (1) again, so BiLearn systems learn the reward field at
 # half rate [SPEC §3 choice; the reproduction report sweeps it].
@@ -130,6 +131,41 @@ _PRESET_LIST = (
     ),
 )
 
+#: What a FALCON preset uses on an environment that is not one of the paper's (docs/choices.md,
+#: "Generic defaults"; each measured on the classic suite, docs/classic.md). On the paper's
+#: Minefield and Pursuit-Evasion the presets keep Table I's values.
+GENERIC_DEFAULTS: dict[str, Any] = {
+    "discount": 0.9,
+    "initial_q_rule": "zero_return",  # Q-learning's 0, mapped
+    "terminal_values": "no_further_reward",
+    "polarity_rule": "td_error",
+    "reward_field_update": "assign",
+    "td_update": "plain",
+    "epsilon_schedule": "steps",
+    "epsilon_decay": 2.5e-5,  # per step: 0.5 to 0.005 in about 20,000 steps
+    "action_selection": "q_values",  # untried actions read initial_q: optimism explores
+    "pruning": False,  # a pruned (s, a) reads the optimistic initial_q again
+}
+
+
+def is_paper_domain(env: gym.Env) -> bool:
+    """Whether ``env`` is one of the paper's domains: its unwrapped env says ``paper_domain``."""
+    return bool(getattr(env.unwrapped, "paper_domain", False))
+
+
+def generic_defaults(env: gym.Env) -> dict[str, Any]:
+    """The parameters :func:`make_agent` sets for a FALCON preset on ``env``.
+
+    None on the paper's domains. Elsewhere :data:`GENERIC_DEFAULTS`, and the reward range the
+    environment declares (:func:`~flfalcon.agents.rewards.find_reward_range`), or
+    ``"observed"`` when it declares none.
+    """
+    if is_paper_domain(env):
+        return {}
+    found = find_reward_range(env)
+    return {**GENERIC_DEFAULTS, "reward_range": found if found is not None else "observed"}
+
+
 PRESET_TABLE = {p.name: p for p in _PRESET_LIST}
 PRESETS = tuple(PRESET_TABLE)
 
@@ -205,7 +241,9 @@ def make_agent(name: str, env: gym.Env, seed: int = 0, **overrides) -> Agent:
 
     ``overrides`` set any parameter of the preset by its readable name, e.g.
     ``make_agent("td-falcon", env, state_vigilance=0.9)``; for an ``sb3-*`` preset they are
-    Stable-Baselines3's hyperparameters (:mod:`flfalcon.agents.sb3_adapter`).
+    Stable-Baselines3's hyperparameters (:mod:`flfalcon.agents.sb3_adapter`). A FALCON preset on
+    an environment that is not one of the paper's starts from :func:`generic_defaults` instead
+    of Table I's values where they differ; overrides win over both.
     """
     preset = get_preset(name)
     if preset.kind == "sb3":  # imported here only: the core install has no torch
@@ -213,6 +251,8 @@ def make_agent(name: str, env: gym.Env, seed: int = 0, **overrides) -> Agent:
 
         agent = make_sb3_agent(name, env, seed=seed, **overrides)
     else:
+        if preset.kind == "falcon":
+            overrides = {**generic_defaults(env), **overrides}
         config = preset_config(name, **overrides)
         classes = {"falcon": FalconAgent, "q-learning": QLearningAgent, "monte-carlo": RandomAgent}
         agent = classes[preset.kind].for_env(env, config, seed=seed)

@@ -5,6 +5,7 @@ import gymnasium
 MINEFIELD_ID = "flfalcon/Minefield-v0"
 PURSUIT_EVASION_ID = "flfalcon/PursuitEvasion-v0"
 PURSUIT_EVASION_V1_ID = "flfalcon/PursuitEvasion-v1"
+MINIGRID_SYMBOLIC_ID = "flfalcon/MiniGridSymbolic-v0"
 
 
 def register_environments() -> None:
@@ -18,6 +19,10 @@ def register_environments() -> None:
     likewise without ``max_episode_steps``: its mission ends by itself after ``mission_steps``.
     ``flfalcon/PursuitEvasion-v1`` is its revision
     :class:`flfalcon.envs.pursuit_evasion_v1.PursuitEvasionV1Env`, registered the same way.
+
+    ``flfalcon/MiniGridSymbolic-v0`` is a MiniGrid room observed by the agent's cell and heading
+    (:mod:`flfalcon.envs.minigrid_symbolic`; needs ``minigrid``). It keeps MiniGrid's own
+    time limit.
     """
     if MINEFIELD_ID not in gymnasium.registry:
         gymnasium.register(
@@ -36,4 +41,9 @@ def register_environments() -> None:
             id=PURSUIT_EVASION_V1_ID,
             entry_point="flfalcon.envs.pursuit_evasion_v1:PursuitEvasionV1Env",
             max_episode_steps=None,
+        )
+    if MINIGRID_SYMBOLIC_ID not in gymnasium.registry:
+        gymnasium.register(
+            id=MINIGRID_SYMBOLIC_ID,
+            entry_point="flfalcon.envs.minigrid_symbolic:make_symbolic_minigrid",
         )

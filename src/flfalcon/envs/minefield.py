@@ -209,6 +209,10 @@ class MinefieldEnv(gym.Env):
     """
 
     metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
+    # One of the paper's domains: make_agent keeps Table I's values here (agents.presets).
+    paper_domain = True
+    # Every trial ends by itself (max_steps / the mission's length): learn adds no step cap.
+    time_limited = True
     #: Observation components that form a one-hot code (the bearing), as (start, stop) pairs.
     #: A describing attribute only: encoders may complement-code the rest, not these.
     one_hot_groups = ((BEARING_SLICE.start, BEARING_SLICE.stop),)

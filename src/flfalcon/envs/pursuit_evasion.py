@@ -312,6 +312,10 @@ class PursuitEvasionEnv(gym.Env):
     """
 
     metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
+    # One of the paper's domains: make_agent keeps Table I's values here (agents.presets).
+    paper_domain = True
+    # Every trial ends by itself (max_steps / the mission's length): learn adds no step cap.
+    time_limited = True
     #: Observation components that form one-hot codes (the bearings), as (start, stop) pairs.
     #: A describing attribute only: encoders may complement-code the rest, not these.
     one_hot_groups = (

@@ -227,7 +227,7 @@ class Experiment:
             "env_kwargs": self.env_kwargs,
             "preset": s.preset,
             "overrides": s.overrides,
-            "parameters": resolved_parameters(s.preset, s.overrides),
+            "parameters": resolved_parameters(s.preset, s.overrides, self.env_id),
             "trials": self.trials,
             "seed": self.seed,
         }
@@ -349,21 +349,63 @@ def _name_length(what: str, name: str) -> None:
         )
 
 
-def resolved_parameters(preset: str, overrides: dict[str, Any]) -> dict[str, Any] | None:
+def resolved_parameters(
+    preset: str, overrides: dict[str, Any], env_id: str | None = None
+) -> dict[str, Any] | None:
     """Every parameter the agent of ``preset`` with ``overrides`` runs with, defaults included.
 
-    None for a system without parameters (the random policy) or whose preset flfalcon's own
-    agents do not know (an adapter's system, which checks its own).
+    On an environment that is not one of the paper's (``env_id``'s entry point is not one of
+    flfalcon's paper domains) ``make_agent`` starts a FALCON preset from the generic defaults,
+    and so does this. The fields for any environment that keep their default (the paper's
+    behaviour) are left out, so that runs stored before those fields existed keep their
+    fingerprint. None for a system without parameters (the random policy) or whose preset
+    flfalcon's own agents do not know (an adapter's system, which checks its own).
     """
     from flfalcon.agents import presets
+    from flfalcon.agents.config import GENERAL_FIELDS, FalconConfig
 
     if preset not in presets.PRESETS:
         return None
+    falcon = presets.get_preset(preset).kind == "falcon"
+    if falcon and env_id is not None and not _is_paper_domain_id(env_id):
+        overrides = {**presets.GENERIC_DEFAULTS, **overrides}
     try:
         config = presets.preset_config(preset, **overrides)
     except (TypeError, ValueError):  # reported where the experiment is validated
         return None
-    return None if config is None else config.to_dict()
+    if config is None:
+        return None
+    data = config.to_dict()
+    if isinstance(config, FalconConfig):
+        default = FalconConfig().to_dict()
+        for name in GENERAL_FIELDS:
+            if data[name] == default[name]:
+                del data[name]
+    return data
+
+
+def _is_paper_domain_id(env_id: str) -> bool:
+    """Whether the registered ``env_id`` is one of the paper's domains (its entry point's)."""
+    import gymnasium as gym
+
+    from flfalcon.envs import register_environments
+
+    register_environments()
+
+    try:
+        entry = gym.spec(env_id).entry_point
+    except Exception:  # an unknown id: reported where the experiment is validated
+        return False
+    module = entry.split(":")[0] if isinstance(entry, str) else getattr(entry, "__module__", "")
+    return module in PAPER_DOMAIN_MODULES
+
+
+#: The modules of the paper's domains (their envs say ``paper_domain = True``).
+PAPER_DOMAIN_MODULES = (
+    "flfalcon.envs.minefield",
+    "flfalcon.envs.pursuit_evasion",
+    "flfalcon.envs.pursuit_evasion_v1",
+)
 
 
 def _system(label: str, table: Any) -> SystemSpec:
