@@ -13,9 +13,10 @@ from hypothesis import strategies as st
 import flfalcon
 from flfalcon.agents import FalconConfig, make_agent
 from flfalcon.agents.base import DEFAULT_MAX_TRIAL_STEPS
+from flfalcon.agents.baselines import QLearningConfig
 from flfalcon.agents.encoding import ActionEncoder, ObservationEncoder
 from flfalcon.agents.falcon import FalconAgent
-from flfalcon.agents.presets import GENERIC_DEFAULTS, generic_defaults
+from flfalcon.agents.presets import GENERIC_DEFAULTS, GENERIC_Q_LEARNING_DEFAULTS, generic_defaults
 from flfalcon.agents.rewards import RewardScaler, find_reward_range
 from flfalcon.art import FusionART
 from flfalcon.rules import (
@@ -166,9 +167,17 @@ def test_generic_defaults_apply_off_the_paper_domains_only():
     table_one = FalconConfig()
     for name in (*GENERIC_DEFAULTS, "reward_range"):
         assert getattr(mine.config, name) == getattr(table_one, name)
-    # Overrides win over the generic defaults; Q-learning keeps its own settings everywhere.
+    # Overrides win over the generic defaults.
     assert make_agent("td-falcon", gym.make("Taxi-v4"), discount=0.5).config.discount == 0.5
-    assert make_agent("q-learning", gym.make("Taxi-v4")).config.discount == 0.5
+    # Q-learning gets FALCON's discount and ε schedule off the paper's domains (SPEC §4), and
+    # the textbook 0 for the terminal and initial values; its learning rate stays its own.
+    q_taxi = make_agent("q-learning", gym.make("Taxi-v4")).config
+    for name, value in GENERIC_Q_LEARNING_DEFAULTS.items():
+        assert getattr(q_taxi, name) == value
+    assert q_taxi.discount == GENERIC_DEFAULTS["discount"]
+    assert q_taxi.td_learning_rate == QLearningConfig().td_learning_rate
+    q_mine = make_agent("q-learning", gym.make("flfalcon/Minefield-v0")).config
+    assert q_mine == QLearningConfig()
 
 
 # ---------------------------------------------------------------- spaces

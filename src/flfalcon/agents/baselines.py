@@ -38,9 +38,22 @@ class QLearningConfig(ParameterSet):
     # textbook convention.
     success_terminal_value: float = 1.0
     failure_terminal_value: float = 0.0
+    # epsilon_decay is subtracted after every trial (Table I) or, on other environments
+    # (presets.GENERIC_Q_LEARNING_DEFAULTS, as FALCON's), after every "steps".
+    epsilon_schedule: str = "trials"
+
+    #: Fields added for other environments; at their default they keep the paper's behaviour.
+    general_fields = ("epsilon_schedule",)
 
     def validate(self) -> None:
+        if self.epsilon_schedule not in ("trials", "steps"):
+            raise ValueError(
+                "epsilon_schedule must be one of ('trials', 'steps'), got "
+                f"{self.epsilon_schedule!r}"
+            )
         for name in self.parameter_names():
+            if name == "epsilon_schedule":
+                continue
             value = _plain(getattr(self, name))
             setattr(self, name, value)
             if isinstance(value, bool) or not isinstance(value, int | float):
@@ -192,13 +205,16 @@ class QLearningAgent(Agent):
             self.table[key] = row
         q, learned = row
         q[action] += c.td_learning_rate * (reward + c.discount * next_max - q[action])
+        if c.epsilon_schedule == "steps":
+            self._epsilon = max(self._epsilon - c.epsilon_decay, c.min_epsilon)
         if not learned[action]:
             learned[action] = True
             self._entries += 1
 
     def end_trial(self) -> None:
         c = self.config
-        self._epsilon = max(self._epsilon - c.epsilon_decay, c.min_epsilon)
+        if c.epsilon_schedule == "trials":
+            self._epsilon = max(self._epsilon - c.epsilon_decay, c.min_epsilon)
         super().end_trial()
 
     def _model_entries(self) -> tuple[str, dict, dict[str, np.ndarray]]:

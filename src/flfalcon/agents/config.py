@@ -335,7 +335,7 @@ class FalconConfig(ParameterSet):
         return cls(**values)
 
 
-#: The fields for any Gymnasium environment, and their defaults (the paper's behaviour).
+#: The fields for any Gymnasium environment; at their defaults they keep the paper's behaviour.
 GENERAL_FIELDS = (
     "reward_range",
     "terminal_values",

@@ -148,20 +148,36 @@ GENERIC_DEFAULTS: dict[str, Any] = {
 }
 
 
+#: What the Q-learning baseline uses on an environment that is not one of the paper's: the
+#: discount and ε schedule of :data:`GENERIC_DEFAULTS`, and the textbook terminal value and
+#: initial Q, 0 (no further reward; the raw units of the same values FALCON maps). SPEC §4's
+#: rule, like for like with FALCON; its learning rate stays its own (QAlpha, 0.5).
+GENERIC_Q_LEARNING_DEFAULTS: dict[str, Any] = {
+    "discount": GENERIC_DEFAULTS["discount"],
+    "epsilon_schedule": GENERIC_DEFAULTS["epsilon_schedule"],
+    "epsilon_decay": GENERIC_DEFAULTS["epsilon_decay"],
+    "initial_q": 0.0,
+    "success_terminal_value": 0.0,
+    "failure_terminal_value": 0.0,
+}
+
+
 def is_paper_domain(env: gym.Env) -> bool:
     """Whether ``env`` is one of the paper's domains: its unwrapped env says ``paper_domain``."""
     return bool(getattr(env.unwrapped, "paper_domain", False))
 
 
-def generic_defaults(env: gym.Env) -> dict[str, Any]:
-    """The parameters :func:`make_agent` sets for a FALCON preset on ``env``.
+def generic_defaults(env: gym.Env, kind: str = "falcon") -> dict[str, Any]:
+    """The parameters :func:`make_agent` sets for a preset of ``kind`` on ``env``.
 
-    None on the paper's domains. Elsewhere :data:`GENERIC_DEFAULTS`, and the reward range the
-    environment declares (:func:`~flfalcon.agents.rewards.find_reward_range`), or
-    ``"observed"`` when it declares none.
+    None on the paper's domains. Elsewhere, for FALCON, :data:`GENERIC_DEFAULTS` and the reward
+    range the environment declares (:func:`~flfalcon.agents.rewards.find_reward_range`), or
+    ``"observed"`` when it declares none; for Q-learning :data:`GENERIC_Q_LEARNING_DEFAULTS`.
     """
     if is_paper_domain(env):
         return {}
+    if kind == "q-learning":
+        return dict(GENERIC_Q_LEARNING_DEFAULTS)
     found = find_reward_range(env)
     return {**GENERIC_DEFAULTS, "reward_range": found if found is not None else "observed"}
 
@@ -251,8 +267,8 @@ def make_agent(name: str, env: gym.Env, seed: int = 0, **overrides) -> Agent:
 
         agent = make_sb3_agent(name, env, seed=seed, **overrides)
     else:
-        if preset.kind == "falcon":
-            overrides = {**generic_defaults(env), **overrides}
+        if preset.kind in ("falcon", "q-learning"):
+            overrides = {**generic_defaults(env, preset.kind), **overrides}
         config = preset_config(name, **overrides)
         classes = {"falcon": FalconAgent, "q-learning": QLearningAgent, "monte-carlo": RandomAgent}
         agent = classes[preset.kind].for_env(env, config, seed=seed)

@@ -386,11 +386,11 @@ class FusionART:
         n = self._n
         if self._kernel is not None:
             return kernels.field_overlap(self._weights, start, stop, n, x_field)
-        block = self._scratch[start:stop, :n]
-        np.minimum(self._weights[start:stop, :n], x_field[:, None], out=block)
-        total = block[0].copy()
-        for i in range(1, stop - start):
-            total += block[i]
+        # The order of kernels.field_overlap_into, which skips the rows where x is 0 (their
+        # terms are 0, and adding 0.0 changes no bit of a non-negative sum).
+        total = np.zeros(n)
+        for i in np.flatnonzero(x_field):
+            total += np.minimum(self._weights[start + i, :n], x_field[i])
         return total
 
     def node_field_overlap(self, node: int, field: int, x_field: np.ndarray) -> float:
@@ -398,11 +398,10 @@ class FusionART:
         start, stop = self._field_ranges[field]
         if self._kernel is not None:
             return kernels.node_field_overlap(self._weights, start, stop, node, x_field)
-        values = np.minimum(self._weights[start:stop, node], x_field)
-        total = values[0]
-        for v in values[1:]:
-            total += v
-        return float(total)
+        total = 0.0
+        for i in np.flatnonzero(x_field):
+            total += min(float(self._weights[start + i, node]), float(x_field[i]))
+        return total
 
     def template_norms(self, field: int) -> np.ndarray:
         """Read-only |w_j^k| of one field for every committed node."""

@@ -217,19 +217,29 @@ def _field_overlap(weights, start, stop, n, x):
 
 @jitable
 def field_overlap_into(weights, start, stop, n, x, out):
-    """:func:`_field_overlap` written into ``out[:n]``: the one definition of that sum."""
+    """:func:`_field_overlap` written into ``out[:n]``: the one definition of that sum.
+
+    Σ_i min(w_ij, x_i) in the order of i. The terms with x_i = 0 are 0 (templates lie in
+    [0, 1]), and adding 0.0 to a non-negative sum leaves it unchanged, bit for bit, so they are
+    skipped: a one-hot state of n values costs one row instead of n (Taxi: 1 of 500). The
+    rows are walked outermost, so each is read contiguously.
+    """
     for j in range(n):
-        total = min(weights[start, j], x[0])
-        for i in range(1, stop - start):
-            total += min(weights[start + i, j], x[i])
-        out[j] = total
+        out[j] = 0.0
+    for i in range(stop - start):
+        value = x[i]
+        if value != 0.0:
+            row = start + i
+            for j in range(n):
+                out[j] += min(weights[row, j], value)
 
 
 def _node_field_overlap(weights, start, stop, node, x):
-    """|x ∧ w_J| of one field of one node, summed in the order of :func:`_field_overlap`."""
-    total = min(weights[start, node], x[0])
-    for i in range(1, stop - start):
-        total += min(weights[start + i, node], x[i])
+    """|x ∧ w_J| of one field of one node, summed as :func:`field_overlap_into` sums it."""
+    total = 0.0
+    for i in range(stop - start):
+        if x[i] != 0.0:
+            total += min(weights[start + i, node], x[i])
     return total
 
 

@@ -362,13 +362,19 @@ def resolved_parameters(
     flfalcon's own agents do not know (an adapter's system, which checks its own).
     """
     from flfalcon.agents import presets
+    from flfalcon.agents.baselines import QLearningConfig
     from flfalcon.agents.config import GENERAL_FIELDS, FalconConfig
 
     if preset not in presets.PRESETS:
         return None
-    falcon = presets.get_preset(preset).kind == "falcon"
-    if falcon and env_id is not None and not _is_paper_domain_id(env_id):
-        overrides = {**presets.GENERIC_DEFAULTS, **overrides}
+    kind = presets.get_preset(preset).kind
+    if env_id is not None and not _is_paper_domain_id(env_id):
+        # As make_agent does; the reward range it finds on the env is not known here, but the
+        # environment's id and arguments are part of the fingerprint anyway.
+        if kind == "falcon":
+            overrides = {**presets.GENERIC_DEFAULTS, **overrides}
+        elif kind == "q-learning":
+            overrides = {**presets.GENERIC_Q_LEARNING_DEFAULTS, **overrides}
     try:
         config = presets.preset_config(preset, **overrides)
     except (TypeError, ValueError):  # reported where the experiment is validated
@@ -376,11 +382,11 @@ def resolved_parameters(
     if config is None:
         return None
     data = config.to_dict()
-    if isinstance(config, FalconConfig):
-        default = FalconConfig().to_dict()
-        for name in GENERAL_FIELDS:
-            if data[name] == default[name]:
-                del data[name]
+    general = {FalconConfig: GENERAL_FIELDS, QLearningConfig: QLearningConfig.general_fields}
+    default = type(config)().to_dict()
+    for name in general.get(type(config), ()):
+        if data[name] == default[name]:
+            del data[name]
     return data
 
 
