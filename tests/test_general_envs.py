@@ -439,3 +439,33 @@ def test_first_trial_reaching_a_return_by_hand():
     assert first_trial_reaching_return(returns, 15.0, 2) == 3  # mean of trials 2-3 is 15
     assert first_trial_reaching_return(returns, 26.0, 2) is None
     assert first_trial_reaching_return(returns[:1], 0.0, 2) is None
+
+
+# ---------------------------------------------------------------- MiniGrid, symbolic
+
+
+def test_symbolic_minigrid_observes_cell_and_heading_by_hand():
+    pytest.importorskip("minigrid")
+    env = gym.make("flfalcon/MiniGridSymbolic-v0", env_id="MiniGrid-Empty-5x5-v0")
+    assert env.observation_space == gym.spaces.MultiDiscrete([5, 5, 4])
+    obs, _ = env.reset(seed=0)
+    # Empty-5x5 starts the agent in the top-left free cell (1, 1), facing east (0).
+    assert obs.tolist() == [1, 1, 0]
+    obs, *_ = env.step(2)  # forward: one cell east
+    assert obs.tolist() == [2, 1, 0]
+    obs, *_ = env.step(1)  # turn right: now facing south
+    assert obs.tolist() == [2, 1, 1]
+    obs, *_ = env.step(2)
+    obs, *_ = env.step(2)  # two cells south: the goal at (3, 3) is one cell east of here
+    assert obs.tolist() == [2, 3, 1]
+    env.step(0)  # turn left: east again
+    obs, reward, terminated, truncated, _ = env.step(2)
+    assert obs.tolist()[:2] == [3, 3] and terminated and not truncated
+    # MiniGrid's reward: 1 - 0.9 * steps / max_steps, 6 steps of 100.
+    assert reward == pytest.approx(1 - 0.9 * 6 / 100)
+    agent = make_agent("td-falcon", env)
+    assert agent.encoder.size == 5 + 5 + 4  # three one-hot groups
+    agent.learn(env, trials=1, seed=0)
+    # Every rule names one value of each group, labelled from the space.
+    text = str(agent.rules()[0])
+    assert text.startswith("IF obs[0] = 1 AND obs[1] = 1 AND obs[2] = ") and "THEN action" in text

@@ -1,12 +1,13 @@
-"""Each generic default of issue 13 against its alternative, on CliffWalking-v1 and CartPole-v1.
+"""Each generic default of issue 13 against its alternative, on four classic environments.
 
     python docs/experiments/classic_ablations.py > docs/figures/classic_ablations.md
 
 For each variant: the generic defaults (``flfalcon.agents.presets.GENERIC_DEFAULTS``, applied by
-``make_agent``) with one parameter changed, 2 seeds (the machine is shared; docs/classic.md).
-Reported: the mean return of the last 20 training trials, the mean return of the greedy policy
-(``predict``) on 20 fresh episodes after training, and the final code population, each the
-mean over seeds.
+``make_agent`` off the paper's domains) with one parameter changed, on 3 seeds (0, 1, 2; the
+suite's own seeds come from its experiment files' seed 2026 and are not these). Reported, as the
+mean over seeds: the mean return of the last 10 % of the training trials, the mean return of the
+greedy policy (``predict``) on 20 fresh episodes after training (seeds 10,000-10,019), the final
+code population and the environment steps of training.
 """
 
 from __future__ import annotations
@@ -20,49 +21,35 @@ import numpy as np
 
 import flfalcon
 
-SEEDS = (0, 1)
-CLIFF = ("CliffWalking-v1", {"max_episode_steps": 200}, 100)
-CARTPOLE = ("CartPole-v1", {}, 100)
-FROZEN = ("FrozenLake-v1", {"is_slippery": False, "max_episode_steps": 100}, 300)
-
+SEEDS = (0, 1, 2)
+ENVIRONMENTS = {
+    "CliffWalking-v1": ({"max_episode_steps": 200}, 300),
+    "Taxi-v4": ({}, 1000),
+    "FrozenLake-v1": ({"map_name": "4x4", "is_slippery": True}, 2000),
+    "CartPole-v1": ({}, 200),
+}
+TD = "td-falcon"
+FL = "fl-falcon-polarizedq"
 VARIANTS = [
-    # (environment, preset, what is changed, overrides); the most telling first
-    (CLIFF, "td-falcon", "generic defaults", {}),
-    (CLIFF, "td-falcon", "terminal_values outcome (SPEC §2)", {"terminal_values": "outcome"}),
-    (CLIFF, "td-falcon", "td_update bounded (eq. 2)", {"td_update": "bounded"}),
-    (
-        CLIFF,
-        "td-falcon",
-        "reward_field_update template (eq. 1)",
-        {"reward_field_update": "template"},
-    ),
-    (CLIFF, "td-falcon", "initial_q 0.5 (Table I)", {"initial_q_rule": "fixed", "initial_q": 0.5}),
-    (CLIFF, "td-falcon", "initial_q 1.0", {"initial_q_rule": "fixed", "initial_q": 1.0}),
-    (FROZEN, "td-falcon", "generic defaults", {}),
-    (FROZEN, "td-falcon", "initial_q 0.5 (Table I)", {"initial_q_rule": "fixed", "initial_q": 0.5}),
-    (FROZEN, "td-falcon", "initial_q 1.0", {"initial_q_rule": "fixed", "initial_q": 1.0}),
-    (FROZEN, "monte-carlo", "random", {}),
-    (CLIFF, "q-learning", "Q-learning, its own settings", {}),
-    (CLIFF, "monte-carlo", "random", {}),
-    (CARTPOLE, "monte-carlo", "random", {}),
-    (CLIFF, "fl-falcon-polarizedq", "generic defaults", {}),
-    (
-        CLIFF,
-        "fl-falcon-polarizedq",
-        "polarity_rule reward_increase (SPEC §2)",
-        {"polarity_rule": "reward_increase"},
-    ),
-    (CARTPOLE, "td-falcon", "generic defaults", {}),
-    (CARTPOLE, "td-falcon", "state_vigilance 0.85", {"state_vigilance": 0.85}),
-    (CLIFF, "td-falcon", "discount 0.5 (Table I)", {"discount": 0.5}),
-    (
-        CLIFF,
-        "td-falcon",
-        "ε per trial, 0.0005 (Table I)",
-        {"epsilon_schedule": "trials", "epsilon_decay": 0.0005},
-    ),
-    (CLIFF, "td-falcon", "action_selection q_values", {"action_selection": "q_values"}),
-    (CLIFF, "td-falcon", "pruning off", {"pruning": False}),
+    # (preset, what is changed, overrides)
+    (TD, "generic defaults", {}),
+    (TD, "discount 0.5 (Table I)", {"discount": 0.5}),
+    (TD, "discount 0.99", {"discount": 0.99}),
+    (TD, "ε 0.0005 per trial (Table I)", {"epsilon_schedule": "trials", "epsilon_decay": 0.0005}),
+    (TD, "terminal value: outcome 1/0 (SPEC §2)", {"terminal_values": "outcome"}),
+    (TD, "td_update bounded (eq. 2)", {"td_update": "bounded"}),
+    (TD, "reward field learned by eq. (1)", {"reward_field_update": "template"}),
+    (TD, "initial Q 0.5 (Table I)", {"initial_q_rule": "fixed", "initial_q": 0.5}),
+    (TD, "Direct Code Access (Algorithm 2)", {"action_selection": "direct_code_access"}),
+    (TD, "pruning on (Table I)", {"pruning": True}),
+    (TD, "uniform exploration", {"exploration": "uniform"}),
+    (TD, "state vigilance 0.85", {"state_vigilance": 0.85}),
+    (TD, "state vigilance 0.99", {"state_vigilance": 0.99}),
+    (FL, "generic defaults", {}),
+    (FL, "polarity: reward rise (SPEC §2)", {"polarity_rule": "reward_increase"}),
+    (FL, "no QPolar (q_estimate bounded)", {"q_estimate": "bounded"}),
+    ("q-learning", "its generic defaults", {}),
+    ("monte-carlo", "random", {}),
 ]
 
 
@@ -80,32 +67,40 @@ def greedy_return(agent, env_id, kwargs, episodes=20, seed=10_000) -> float:
     return float(np.mean(totals))
 
 
-def main() -> None:
+def main(names: list[str]) -> None:
     warnings.simplefilter("ignore", RuntimeWarning)  # running-bounds clipping notices
-    print("| environment | system | variant | training return (last 20) | greedy return | nodes |")
-    print("|---|---|---|---:|---:|---:|")
-    for (env_id, kwargs, trials), preset, label, overrides in VARIANTS:
-        rows = []
-        started = time.perf_counter()
-        for seed in SEEDS:
-            env = gym.make(env_id, **kwargs)
-            agent = flfalcon.make_agent(preset, env, seed=seed, **overrides)
-            history = agent.learn(env, trials=trials, seed=1000 + seed)
-            rows.append(
-                (
-                    history.column("episode_return")[-20:].mean(),
-                    greedy_return(agent, env_id, kwargs),
-                    agent.code_population,
+    print("| environment | system | variant | training return (last 10 %) | greedy return "
+          "| nodes | steps | seconds |")  # fmt: skip
+    print("|---|---|---|---:|---:|---:|---:|---:|")
+    for env_id in names or ENVIRONMENTS:
+        kwargs, trials = ENVIRONMENTS[env_id]
+        discrete = isinstance(gym.make(env_id, **kwargs).observation_space, gym.spaces.Discrete)
+        for preset, label, overrides in VARIANTS:
+            if preset == "q-learning" and not discrete:
+                continue
+            rows = []
+            started = time.perf_counter()
+            for seed in SEEDS:
+                env = gym.make(env_id, **kwargs)
+                agent = flfalcon.make_agent(preset, env, seed=seed, **overrides)
+                history = agent.learn(env, trials=trials, seed=1000 + seed)
+                tail = max(trials // 10, 1)
+                rows.append(
+                    (
+                        history.column("episode_return")[-tail:].mean(),
+                        greedy_return(agent, env_id, kwargs),
+                        agent.code_population,
+                        history.column("steps").sum(),
+                    )
                 )
+            train, greedy, nodes, steps = np.mean(rows, axis=0)
+            seconds = (time.perf_counter() - started) / len(SEEDS)
+            print(
+                f"| {env_id} ({trials} trials) | {preset} | {label} | {train:.2f} | {greedy:.2f} "
+                f"| {nodes:.0f} | {steps:.0f} | {seconds:.1f} |",
+                flush=True,
             )
-        train, greedy, nodes = np.mean(rows, axis=0)
-        print(
-            f"| {env_id} ({trials} trials) | {preset} | {label} | {train:.1f} | {greedy:.1f} | "
-            f"{nodes:.0f} |",
-            flush=True,
-        )
-        print(f"{label}: {time.perf_counter() - started:.0f} s", file=sys.stderr)
 
 
 if __name__ == "__main__":
-    main()
+    main(sys.argv[1:])

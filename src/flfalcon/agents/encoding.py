@@ -175,12 +175,12 @@ def _add_space(layout: _Layout, space, name: str, one_hot_groups, labels, bounds
             n = np.asarray(space.nvec, dtype=np.int64).ravel()
             start = np.asarray(space.start, dtype=np.int64).ravel()
             shape = tuple(space.shape)
-            names = [f"{name}[{i}]" for i in range(n.size)]
+            names = [f"{name or 'obs'}[{i}]" for i in range(n.size)]
         else:
             shape = tuple(space.shape)
             size = int(np.prod(shape))
             n, start = np.full(size, 2), np.zeros(size, dtype=np.int64)
-            names = [f"{name}[{i}]" for i in range(size)]
+            names = [f"{name or 'obs'}[{i}]" for i in range(size)]
         n, start = n.astype(np.int64), start.astype(np.int64)
         first = len(layout.low)
         for label, count, begin in zip(names, n, start, strict=True):
