@@ -35,6 +35,7 @@ VARIANTS = [
     (TD, "generic defaults", {}),
     (TD, "discount 0.5 (Table I)", {"discount": 0.5}),
     (TD, "discount 0.99", {"discount": 0.99}),
+    (TD, "α 0.1 (Table I)", {"td_learning_rate": 0.1}),
     (TD, "ε 0.0005 per trial (Table I)", {"epsilon_schedule": "trials", "epsilon_decay": 0.0005}),
     (TD, "terminal value: outcome 1/0 (SPEC §2)", {"terminal_values": "outcome"}),
     (TD, "td_update bounded (eq. 2)", {"td_update": "bounded"}),

@@ -136,6 +136,7 @@ _PRESET_LIST = (
 #: Minefield and Pursuit-Evasion the presets keep Table I's values.
 GENERIC_DEFAULTS: dict[str, Any] = {
     "discount": 0.9,
+    "td_learning_rate": 0.5,  # α: the Q-learning baseline's (the simulator's QAlpha)
     "initial_q_rule": "zero_return",  # Q-learning's 0, mapped
     "terminal_values": "no_further_reward",
     "polarity_rule": "td_error",

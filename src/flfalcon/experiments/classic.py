@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from flfalcon.experiments.config import Experiment, load_experiment
-from flfalcon.experiments.storage import atomic_write, read_manifest
+from flfalcon.experiments.storage import atomic_write, read_run_log
 from flfalcon.experiments.summary import describe, load_runs, moving_mean
 
 __all__ = [
@@ -86,13 +86,14 @@ def first_trial_reaching_return(returns: np.ndarray, threshold: float, window: i
     return int(hits[0]) + window if hits.size else None
 
 
-def _wall_times(out: Path, label: str) -> list[float]:
-    manifest = read_manifest(out) or {}
-    try:
-        runs = manifest["systems"][label]["runs"]
-        return [float(r["seconds"]) for r in runs.values() if "seconds" in r]
-    except (KeyError, TypeError, AttributeError, ValueError):
-        return []
+def _run_times(out: Path, label: str, key: str) -> list[float]:
+    """Each complete run's ``key`` (``seconds``, wall; ``cpu_seconds``) from ``runs.jsonl``."""
+    values = []
+    for (system, _), record in sorted(read_run_log(out).items()):
+        value = record.get(key)
+        if system == label and isinstance(value, int | float) and math.isfinite(value):
+            values.append(float(value))
+    return values
 
 
 def summarize_classic(out: Path, experiments: list[Experiment]) -> list[dict]:
@@ -132,7 +133,8 @@ def summarize_classic(out: Path, experiments: list[Experiment]) -> list[dict]:
                 row("steps_to_threshold", steps)
             row("final_code_population", [float(d["code_population"][-1]) for d in data])
             row("total_steps", [float(d["steps"].sum()) for d in data])
-            row("seconds_per_run", _wall_times(folder, system.label))
+            row("seconds_per_run", _run_times(folder, system.label, "seconds"))
+            row("cpu_seconds_per_run", _run_times(folder, system.label, "cpu_seconds"))
     return rows
 
 
@@ -171,8 +173,8 @@ def classic_markdown(experiments: list[Experiment], rows: list[dict]) -> str:
             + (f"reward_threshold {threshold:g}." if threshold is not None else "no threshold."),
             "",
             "| system | final return | steps to threshold | code population | steps in all "
-            "| seconds per run |",
-            "|---|---:|---:|---:|---:|---:|",
+            "| wall s per run | CPU s per run |",
+            "|---|---:|---:|---:|---:|---:|---:|",
         ]
         for s in experiment.systems:
             cells = [
@@ -183,6 +185,7 @@ def classic_markdown(experiments: list[Experiment], rows: list[dict]) -> str:
                 _cell(index.get((experiment.name, s.label, "final_code_population")), 0),
                 _cell(index.get((experiment.name, s.label, "total_steps")), 0),
                 _cell(index.get((experiment.name, s.label, "seconds_per_run")), 1),
+                _cell(index.get((experiment.name, s.label, "cpu_seconds_per_run")), 1),
             ]
             lines.append(f"| {s.name} | " + " | ".join(cells) + " |")
         lines.append("")
