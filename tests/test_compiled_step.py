@@ -83,6 +83,38 @@ def test_compiled_step_follows_every_reading(preset, overrides):
     assert_same_run("flfalcon/Minefield-v0", {}, preset, 150, **overrides)
 
 
+@pytest.mark.parametrize("preset", ["td-falcon", "fl-falcon-polarizedq", "fl-falcon-estq"])
+@pytest.mark.parametrize(
+    ("env_id", "env_kwargs", "trials"),
+    [
+        # An observed reward range that widens twice (-1, then -100), the zero-return terminal
+        # and initial values, the plain TD update, the assigned reward field, TD-error polarity,
+        # Q-value action selection and a per-step ε: the generic defaults (issue 13).
+        ("CliffWalking-v1", {"max_episode_steps": 100}, 40),
+        # Rewards of -10..20, one-hot states of 500 values.
+        ("Taxi-v4", {"max_episode_steps": 100}, 30),
+        # Running bounds on an unbounded Box.
+        ("CartPole-v1", {}, 30),
+    ],
+)
+def test_compiled_step_trains_other_environments_identically(preset, env_id, env_kwargs, trials):
+    assert_same_run(env_id, env_kwargs, preset, trials)
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        {"td_update": "bounded", "reward_field_update": "template", "polarity_rule": "td_error"},
+        {"terminal_values": "outcome", "action_selection": "direct_code_access"},
+        {"reward_range": (-100.0, 0.0), "epsilon_schedule": "trials", "epsilon_decay": 0.01},
+    ],
+)
+def test_compiled_step_follows_the_generic_alternatives(overrides):
+    assert_same_run(
+        "CliffWalking-v1", {"max_episode_steps": 100}, "fl-falcon-estq", 40, **overrides
+    )
+
+
 def test_compiled_step_sees_changes_made_outside_it():
     """A network changed by hand between steps (as the benchmark restores it) is re-read."""
     env = gym.make("flfalcon/Minefield-v0")

@@ -14,7 +14,7 @@ import flfalcon
 from flfalcon.agents import FalconConfig, make_agent
 from flfalcon.agents.base import DEFAULT_MAX_TRIAL_STEPS
 from flfalcon.agents.baselines import QLearningConfig
-from flfalcon.agents.encoding import ActionEncoder, ObservationEncoder
+from flfalcon.agents.encoding import ObservationEncoder
 from flfalcon.agents.falcon import FalconAgent
 from flfalcon.agents.presets import GENERIC_DEFAULTS, GENERIC_Q_LEARNING_DEFAULTS, generic_defaults
 from flfalcon.agents.rewards import RewardScaler, find_reward_range
@@ -327,14 +327,6 @@ def test_actions_of_a_shifted_discrete_space_stay_inside_it(preset, tmp_path):
     assert loaded.predict(obs, info) == agent.predict(obs, info)
 
 
-def test_action_encoder_maps_both_ways():
-    actions = ActionEncoder(gym.spaces.Discrete(4, start=-2))
-    assert [actions.action(i) for i in range(4)] == [-2, -1, 0, 1]
-    assert actions.index(np.int64(1)) == 3
-    with pytest.raises(ValueError, match="needs a Discrete action space, got Box.*Discretize"):
-        ActionEncoder(gym.spaces.Box(0, 1))
-
-
 # ---------------------------------------------------------------- trials that end
 
 
@@ -395,6 +387,23 @@ def test_polarizedq_beats_random_on_cliffwalking():
     random = _mean_return("monte-carlo", "CliffWalking-v1", 150, (0, 1), 30, **kwargs)
     # Random loses about -1,900 per 200 steps; the learner must do at least 2x better.
     assert learned > random / 2, (learned, random)
+
+
+def test_td_falcon_finds_the_optimal_cliffwalking_path():
+    """Rewards of -1 and -100, mapped: after 300 trials (about 15,000 steps) the greedy policy
+    of td-falcon on the generic defaults walks the 13-step path along the cliff, the optimum,
+    on both seeds; the random policy loses about -2,000 a 200-step episode."""
+    for seed in (0, 1):
+        env = gym.make("CliffWalking-v1", max_episode_steps=200)
+        agent = make_agent("td-falcon", env, seed=seed)
+        agent.learn(env, trials=300, seed=1000 + seed)
+        obs, info = env.reset(seed=10_000)
+        total, done = 0.0, False
+        while not done:
+            obs, reward, terminated, truncated, info = env.step(agent.predict(obs, info))
+            total += reward
+            done = terminated or truncated
+        assert total == -13.0, (seed, total)
 
 
 def test_td_falcon_beats_random_on_cartpole_with_running_bounds():

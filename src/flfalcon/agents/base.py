@@ -154,6 +154,16 @@ def has_time_limit(env: gym.Env) -> bool:
     return bool(getattr(getattr(env, "unwrapped", env), "time_limited", False))
 
 
+def _action_space_hint(space) -> str:
+    """What to do about an action space the agents cannot take."""
+    if isinstance(space, gym.spaces.MultiDiscrete | gym.spaces.Box):
+        return (
+            "; wrap the environment so that its actions are one Discrete space (e.g. "
+            "gymnasium.wrappers.DiscretizeAction for a Box)"
+        )
+    return ""
+
+
 def outcome_of(info: dict, terminated: bool, truncated: bool, reward: float) -> str | None:
     """The trial's outcome: ``info["outcome"]`` when the env reports it.
 
@@ -182,6 +192,7 @@ class Agent:
         if not isinstance(action_space, gym.spaces.Discrete):
             raise ValueError(
                 f"the agent needs a Discrete action space, got {type(action_space).__name__}"
+                + _action_space_hint(action_space)
             )
         self.n_actions = int(action_space.n)
         # Agents work with action indices 0..n-1; act() and predict() hand the environment

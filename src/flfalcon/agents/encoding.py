@@ -26,8 +26,8 @@ bounds (``|low|`` or ``|high|``    [choice]: the range of the values seen in the
 For Minefield the result is SPEC §2's 18 values: 5 sonar readings, their 5 complements, and the
 8-way one-hot target bearing.
 
-Actions: :class:`ActionEncoder` maps a ``Discrete(n, start=k)`` action space to the indices
-0..n-1 the network's action field uses, and back. The agents call nothing else about spaces.
+Actions are the agents' own business (:class:`~flfalcon.agents.base.Agent`: a
+``Discrete(n, start=k)`` space, network index i for the env's action k + i).
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ from collections.abc import Sequence
 import gymnasium as gym
 import numpy as np
 
-__all__ = ["HUGE_BOUND", "ActionEncoder", "ObservationEncoder", "observation_key"]
+__all__ = ["HUGE_BOUND", "ObservationEncoder", "observation_key"]
 
 #: A Box bound beyond this magnitude is treated as unbounded [choice]: scaling by a span of
 #: 1e38 (float32's max, as CartPole declares) would leave no resolution at all.
@@ -60,48 +60,6 @@ def observation_key(obs) -> tuple | None:
     if array.dtype.kind not in "biuf":
         return None
     return (array.dtype.str, array.shape, array.tobytes())
-
-
-class ActionEncoder:
-    """A ``Discrete(n, start=k)`` action space: network index i is the env's action k + i."""
-
-    def __init__(self, action_space: gym.spaces.Space) -> None:
-        if not isinstance(action_space, gym.spaces.Discrete):
-            raise ValueError(
-                f"the agent needs a Discrete action space, got {type(action_space).__name__}"
-                + _action_hint(action_space)
-            )
-        self.space = action_space
-        self.n = int(action_space.n)
-        self.start = int(action_space.start)
-
-    def index(self, action) -> int:
-        """The network index of an env action; anything outside the space raises."""
-        if isinstance(action, np.ndarray) and action.shape == ():
-            action = action.item()
-        if (
-            isinstance(action, bool | np.bool_)
-            or not isinstance(action, int | np.integer)
-            or not self.start <= action < self.start + self.n
-        ):
-            raise ValueError(
-                f"action must be an integer in {self.start}..{self.start + self.n - 1}, "
-                f"got {action!r}"
-            )
-        return int(action) - self.start
-
-    def action(self, index: int) -> int:
-        """The env action of a network index."""
-        return int(index) + self.start
-
-
-def _action_hint(space) -> str:
-    if isinstance(space, gym.spaces.MultiDiscrete | gym.spaces.Box):
-        return (
-            "; wrap the environment so that its actions are one Discrete space (e.g. "
-            "gymnasium.wrappers.DiscretizeAction for a Box)"
-        )
-    return ""
 
 
 class _Layout:
