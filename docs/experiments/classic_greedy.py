@@ -1,9 +1,11 @@
 """The greedy policy after the classic suite's training, on Taxi-v4 and CliffWalking-v1.
 
-    python docs/experiments/classic_greedy.py SUITE_DIR [RUNS] > docs/figures/classic_greedy.md
+    python docs/experiments/classic_greedy.py SUITE_DIR [RUNS [ENVIRONMENT ...]] \
+        > docs/figures/classic_greedy.md
 
 SUITE_DIR is the output of ``flfalcon reproduce classic`` (e.g. ``results/classic``); RUNS
-(default: all of the experiment's) limits the runs to the first RUNS.
+(default 0: all of the experiment's) limits the runs to the first RUNS; ENVIRONMENT names
+(``taxi``, ``cliffwalking``; default both) pick the environments.
 
 Issue 13's floor: on Taxi-v4 and CliffWalking-v1 the greedy policy of ``fl-falcon-polarizedq``
 (``predict``, on fresh episodes) reaches the optimal return within the suite's budget. Each run
@@ -76,14 +78,15 @@ def episode_returns(choose, experiment) -> np.ndarray:
 def main() -> None:
     warnings.simplefilter("ignore", RuntimeWarning)
     suite = Path(sys.argv[1])
-    limit = int(sys.argv[2]) if len(sys.argv) > 2 else None
+    limit = int(sys.argv[2]) if len(sys.argv) > 2 and int(sys.argv[2]) > 0 else None
+    chosen = sys.argv[3:] or ENVIRONMENTS
     print(
         "| environment | system | trials | greedy return, mean over runs | range over runs "
         "| optimal policy | runs optimal |"
     )
     print("|---|---|---:|---:|---:|---:|---:|")
     for _, experiment in classic_experiments():
-        if experiment.name not in ENVIRONMENTS:
+        if experiment.name not in chosen:
             continue
         best = optimal_policy(gym.make(experiment.env_id, **experiment.env_kwargs))
         optimum = episode_returns(lambda obs, info, best=best: int(best[obs]), experiment)

@@ -7,7 +7,10 @@ Trains ``fl-falcon-polarizedq`` and ``td-falcon`` on the generic defaults (Cliff
 200-step cap, 300 trials, seeds 0 and 1, as ``classic_ablations.py``), then reads the networks:
 how many distinct Q values the nodes hold, how many (state, action) pairs have more than one
 node, and where the greedy policy goes from the start state (the first 20 states it visits,
-and whether it reaches the goal within 200 steps).
+and whether it reaches the goal within 200 steps). A second table takes FL-FALCON-PolarizedQ's
+enhancements away one at a time: QPolar (4) (``q_estimate = "bounded"``) and BiReward
+(``reward_vigilance_adaptation = "none"``); its BiLearn (7) stays, and the generic defaults' reward
+field rule (``"assign"``) sets the reward field after it.
 """
 
 from __future__ import annotations
@@ -60,5 +63,35 @@ def main() -> None:
             )
 
 
+ENHANCEMENTS = [
+    ("PolarizedQ as it is: QPolar and BiReward", {}),
+    ("without BiReward", {"reward_vigilance_adaptation": "none"}),
+    ("without QPolar", {"q_estimate": "bounded"}),
+    ("without either", {"q_estimate": "bounded", "reward_vigilance_adaptation": "none"}),
+]
+
+
+def enhancements() -> None:
+    print()
+    print("| fl-falcon-polarizedq | greedy return (seeds 0, 1) | nodes (seeds 0, 1) |")
+    print("|---|---|---|")
+    for label, overrides in ENHANCEMENTS:
+        returns, nodes = [], []
+        for seed in SEEDS:
+            env = gym.make("CliffWalking-v1", max_episode_steps=200)
+            agent = flfalcon.make_agent("fl-falcon-polarizedq", env, seed=seed, **overrides)
+            agent.learn(env, trials=300, seed=1000 + seed)
+            obs, info = env.reset(seed=10_000)
+            total, done = 0.0, False
+            while not done:
+                obs, reward, terminated, truncated, info = env.step(agent.predict(obs, info))
+                total += reward
+                done = terminated or truncated
+            returns.append(f"{total:.0f}")
+            nodes.append(str(agent.code_population))
+        print(f"| {label} | {', '.join(returns)} | {', '.join(nodes)} |", flush=True)
+
+
 if __name__ == "__main__":
     main()
+    enhancements()
