@@ -1,6 +1,11 @@
 """Each generic default of issue 13 against its alternative, on four classic environments.
 
     python docs/experiments/classic_ablations.py > docs/figures/classic_ablations.md
+    python docs/experiments/classic_ablations.py Taxi-v4 --skip fl-falcon-polarizedq  # a part
+
+Arguments: environment ids (default: all four), and ``--skip PRESET`` to leave a preset's rows
+out (FL-FALCON-PolarizedQ's Taxi runs take minutes each: it does not learn Taxi, so every trial
+runs to the 200-step limit).
 
 For each variant: the generic defaults (``flfalcon.agents.presets.GENERIC_DEFAULTS``, applied by
 ``make_agent`` off the paper's domains) with one parameter changed, on 3 seeds (0, 1, 2; the
@@ -68,7 +73,13 @@ def greedy_return(agent, env_id, kwargs, episodes=20, seed=10_000) -> float:
     return float(np.mean(totals))
 
 
-def main(names: list[str]) -> None:
+def main(arguments: list[str]) -> None:
+    skip = {arguments[i + 1] for i, a in enumerate(arguments) if a == "--skip"}
+    names = [
+        a
+        for i, a in enumerate(arguments)
+        if a != "--skip" and (i == 0 or arguments[i - 1] != "--skip")
+    ]
     warnings.simplefilter("ignore", RuntimeWarning)  # running-bounds clipping notices
     print("| environment | system | variant | training return (last 10 %) | greedy return "
           "| nodes | steps | seconds |")  # fmt: skip
@@ -77,7 +88,7 @@ def main(names: list[str]) -> None:
         kwargs, trials = ENVIRONMENTS[env_id]
         discrete = isinstance(gym.make(env_id, **kwargs).observation_space, gym.spaces.Discrete)
         for preset, label, overrides in VARIANTS:
-            if preset == "q-learning" and not discrete:
+            if preset in skip or (preset == "q-learning" and not discrete):
                 continue
             rows = []
             started = time.perf_counter()
