@@ -19,6 +19,7 @@ import numpy as np
 
 from flfalcon.experiments.runner import experiment_of
 from flfalcon.experiments.seeds import run_seeds
+from flfalcon.experiments.storage import read_run_log
 from flfalcon.experiments.summary import first_trial_reaching, load_runs, windowed_rate_at
 
 REPORTED_SEED, REPORTED_RUNS = 2015, 20
@@ -36,7 +37,8 @@ def main(out: str) -> None:
     out_path = Path(out)
     exp = experiment_of(out_path)
     runs = load_runs(out_path, exp)
-    manifest = json.loads((out_path / "manifest.json").read_text())
+    # Each complete run's record (format 2: runs.jsonl; the manifest no longer lists runs).
+    run_log = read_run_log(out_path)
     print(f"{exp.name}: {exp.runs} runs x {exp.trials} trials, seed {exp.seed}")
     disjoint = seeds_disjoint(exp.seed, exp.runs)
     print(f"run seeds disjoint from the reported ones (seed {REPORTED_SEED}): {disjoint}")
@@ -59,9 +61,9 @@ def main(out: str) -> None:
         reached = [f for f in firsts if f is not None]
         first = f"{np.mean(reached):.0f} ({len(reached)}/{len(data)})" if reached else "never"
         cpu = [
-            r.get("cpu_seconds")
-            for r in manifest["systems"][s.label]["runs"].values()
-            if r.get("cpu_seconds") is not None
+            record.get("cpu_seconds")
+            for (label, _), record in run_log.items()
+            if label == s.label and record.get("cpu_seconds") is not None
         ]
         cpu_text = f", {np.mean(cpu):.0f} s CPU/run" if cpu else ""
         print(
