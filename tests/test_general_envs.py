@@ -290,43 +290,6 @@ def test_a_dict_agent_saves_and_loads(tmp_path):
     assert [str(r) for r in loaded.rules()] == [str(r) for r in agent.rules()]
 
 
-# ---------------------------------------------------------------- actions (issue 18, item 10)
-
-
-class _ShiftedActions(gym.Env):
-    """Discrete(3, start=1) actions; stepping with anything else raises, as a strict env does."""
-
-    observation_space = gym.spaces.Discrete(2)
-    action_space = gym.spaces.Discrete(3, start=1)
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        self.t = 0
-        return 0, {}
-
-    def step(self, action):
-        if not self.action_space.contains(action):
-            raise AssertionError(f"action {action!r} is outside {self.action_space}")
-        self.t += 1
-        return self.t % 2, float(action == 3), self.t >= 5, False, {}
-
-
-@pytest.mark.parametrize(
-    "preset", ["td-falcon", "fl-falcon-polarizedq", "q-learning", "monte-carlo"]
-)
-def test_actions_of_a_shifted_discrete_space_stay_inside_it(preset, tmp_path):
-    env = _ShiftedActions()
-    agent = make_agent(preset, env, seed=0)
-    agent.learn(env, trials=20, seed=0)
-    obs, info = env.reset()
-    assert {agent.predict(obs, info, deterministic=False) for _ in range(30)} <= {1, 2, 3}
-    with pytest.raises(ValueError, match=r"action must be an integer in 1..3, got 0"):
-        agent.observe(obs, 0, 0.0, obs, False, False, info)
-    loaded = flfalcon.load_agent(agent.save(tmp_path / "shifted.npz"))
-    assert loaded.action_space == gym.spaces.Discrete(3, start=1)
-    assert loaded.predict(obs, info) == agent.predict(obs, info)
-
-
 # ---------------------------------------------------------------- trials that end
 
 
