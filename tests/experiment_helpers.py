@@ -2,7 +2,20 @@
 
 from __future__ import annotations
 
+import signal
 from pathlib import Path
+
+
+def default_sigint() -> None:
+    """``Popen(preexec_fn=...)``: SIGINT at its default action in the child.
+
+    A shell without job control starts a background job with SIGINT ignored (POSIX), and every
+    child inherits that; Python then leaves it ignored. A Ctrl-C test of a suite started that way
+    (``bash .ci/run &``) would send a signal the child never sees, and time out. With this the
+    child's Python installs its KeyboardInterrupt handler, however the suite was started.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
 
 #: The tiny experiment of issue 18's reproductions: Minefield 8 x 8, 3 mines, 20 steps; two
 #: cheap systems, 2 runs x 20 trials.

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from experiment_helpers import csv_bytes
+from experiment_helpers import csv_bytes, default_sigint
 from flfalcon.agents.base import TRIAL_FIELDS, TrialRecord
 from flfalcon.experiments import (
     ConfigChanged,
@@ -433,6 +433,7 @@ def test_ctrl_c_stops_cleanly_with_exit_130(tmp_path):
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,
+        preexec_fn=default_sigint,
     )
     deadline = time.monotonic() + 30
     while not (out / "manifest.json").exists() and time.monotonic() < deadline:

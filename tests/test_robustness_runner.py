@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from experiment_helpers import BASE_TOML, csv_bytes
+from experiment_helpers import BASE_TOML, csv_bytes, default_sigint
 from flfalcon.cli import main
 from flfalcon.experiments import (
     ExperimentInterrupted,
@@ -141,6 +141,7 @@ def slow(tmp_path, monkeypatch):
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,
             text=True,
+            preexec_fn=default_sigint,
             **popen,
         )
 
@@ -488,6 +489,7 @@ def test_ctrl_c_during_a_ray_run_leaves_no_process_and_no_running_manifest(tmp_p
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,
+        preexec_fn=default_sigint,
     )
     try:
         wait_for_manifest(out, proc, extra=0.0)
@@ -617,7 +619,12 @@ def test_ctrl_c_during_the_imports_prints_no_traceback(delay, tmp_path):
     command = [sys.executable, "-m", "flfalcon.cli", "agents"]
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))  # a cold cache: slow imports
     proc = subprocess.Popen(
-        command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env
+        command,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        preexec_fn=default_sigint,
     )
     # numpy's core library is mapped once flfalcon's imports have begun (nothing imports numpy
     # before flfalcon/__init__.py); before that it is Python's own start-up, not flfalcon's.
@@ -830,8 +837,13 @@ def test_a_ctrl_c_while_the_workers_start_is_not_lost():
     end), and the children started there inherit the block."""
     from flfalcon.experiments.backends import _sigint_deferred
 
-    with pytest.raises(KeyboardInterrupt), _sigint_deferred():
-        assert signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK, [])
-        os.kill(os.getpid(), signal.SIGINT)
-        time.sleep(0.05)
+    # Python's own handler, even if this suite was started with SIGINT ignored (default_sigint).
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt), _sigint_deferred():
+            assert signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK, [])
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, [])
