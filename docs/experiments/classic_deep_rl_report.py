@@ -153,7 +153,7 @@ def plot(experiment, threshold, curves, n_runs, path: Path) -> None:
         ax.axhline(threshold, color="grey", ls=":", lw=0.8)
         ax.grid(alpha=0.3)
     by_trial.set_xlabel("trial")
-    by_step.set_xlabel("environment steps (up to the shortest run's total)")
+    by_step.set_xlabel("environment steps (each line up to its shortest run)")
     by_trial.set_ylabel(f"return ({w}-trial moving mean)")
     by_trial.legend(fontsize=8)
     fig.suptitle(
