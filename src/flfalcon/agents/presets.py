@@ -132,8 +132,9 @@ _PRESET_LIST = (
 )
 
 #: What a FALCON preset uses on an environment that is not one of the paper's (docs/choices.md,
-#: "Generic defaults"; each measured on the classic suite, docs/classic.md). On the paper's
-#: Minefield and Pursuit-Evasion the presets keep Table I's values.
+#: "Any Gymnasium environment"; each measured against its alternative,
+#: docs/figures/classic_ablations.md). On the paper's Minefield and Pursuit-Evasion the presets
+#: keep Table I's values.
 GENERIC_DEFAULTS: dict[str, Any] = {
     "discount": 0.9,
     "td_learning_rate": 0.5,  # α: the Q-learning baseline's (the simulator's QAlpha)
@@ -258,9 +259,10 @@ def make_agent(name: str, env: gym.Env, seed: int = 0, **overrides) -> Agent:
 
     ``overrides`` set any parameter of the preset by its readable name, e.g.
     ``make_agent("td-falcon", env, state_vigilance=0.9)``; for an ``sb3-*`` preset they are
-    Stable-Baselines3's hyperparameters (:mod:`flfalcon.agents.sb3_adapter`). A FALCON preset on
-    an environment that is not one of the paper's starts from :func:`generic_defaults` instead
-    of Table I's values where they differ; overrides win over both.
+    Stable-Baselines3's hyperparameters (:mod:`flfalcon.agents.sb3_adapter`). A FALCON or
+    Q-learning preset on an environment that is not one of the paper's starts from
+    :func:`generic_defaults` instead of Table I's values where they differ; overrides win over
+    both.
     """
     preset = get_preset(name)
     if preset.kind == "sb3":  # imported here only: the core install has no torch
