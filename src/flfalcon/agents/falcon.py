@@ -378,34 +378,31 @@ class FalconAgent(Agent):
     def _act(self, obs, info: dict | None = None) -> int:
         """ε-greedy action selection with Direct Code Access (Algorithm 2, steps 3-8)."""
         mask = action_mask_of(info, self.n_actions)
-        if self._compiled:
-            return self._act_compiled(obs, mask)
-        self._state(obs)  # checks the observation; observe() reuses the cached overlaps
+        state = self._state(obs)  # checks the observation; observe() reuses the overlaps
         if self.rng.random() < self._epsilon:
             self._count_step(exploited=False)
             return self._explore(obs, mask)
         if self.config.action_selection == "q_values":
             self._count_step(exploited=True)
             return self._best_q_action(obs, mask, deterministic=False)
-        node = self._direct_code_access(obs)
-        if node != UNCOMMITTED:
-            action = self._best_action_of(node, deterministic=False)
-            if mask[action]:
-                self._count_step(exploited=True)
-                return action
+        action = self._dca_action_compiled(state) if self._compiled else self._dca_action(obs)
+        if action is not None and mask[action]:
+            self._count_step(exploited=True)
+            return action
         # No knowledge for this state, or it recommends an invalid move: explore.
         self._count_step(exploited=False)
         return self._explore(obs, mask)
 
-    def _act_compiled(self, obs, mask: np.ndarray) -> int:
-        """:meth:`act` with Direct Code Access and the readout in one compiled call."""
-        entry = self._buffered_state(obs)
-        if self.rng.random() < self._epsilon:
-            self._count_step(exploited=False)
-            return self._explore(obs, mask)
-        if self.config.action_selection == "q_values":
-            self._count_step(exploited=True)
-            return self._best_q_action(obs, mask, deterministic=False)
+    def _dca_action(self, obs) -> int | None:
+        """The action of the node Direct Code Access finds (ties drawn at random), or None."""
+        node = self._direct_code_access(obs)
+        if node == UNCOMMITTED:
+            return None
+        return self._best_action_of(node, deterministic=False)
+
+    def _dca_action_compiled(self, state) -> int | None:
+        """:meth:`_dca_action` with the search and the readout in one compiled call."""
+        _, state_norm, state_overlap = state
         net = self.network
         alphas, gammas, sizes, _ = self._network_parameters
         weights, weight_norms, _, _ = net.node_arrays()
@@ -418,18 +415,15 @@ class FalconAgent(Agent):
             sizes,
             self._step_floats,
             self._step_ints,
-            entry[2],
-            entry[1],
+            state_overlap,
+            state_norm,
             self.perform_reward_vigilance,
         )
-        if node != UNCOMMITTED:
-            if ties > 1:
-                action = self._best_action_of(node, deterministic=False)
-            if mask[action]:
-                self._count_step(exploited=True)
-                return int(action)
-        self._count_step(exploited=False)
-        return self._explore(obs, mask)
+        if node == UNCOMMITTED:
+            return None
+        if ties > 1:
+            return self._best_action_of(node, deterministic=False)
+        return int(action)
 
     def _predict(self, obs, info: dict | None = None, deterministic: bool = True) -> int:
         """The greedy action from existing knowledge, without exploration or learning.
