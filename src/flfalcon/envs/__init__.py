@@ -24,26 +24,24 @@ def register_environments() -> None:
     (:mod:`flfalcon.envs.minigrid_symbolic`; needs ``minigrid``). It keeps MiniGrid's own
     time limit.
     """
-    if MINEFIELD_ID not in gymnasium.registry:
-        gymnasium.register(
-            id=MINEFIELD_ID,
-            entry_point="flfalcon.envs.minefield:MinefieldEnv",
-            max_episode_steps=None,
-        )
-    if PURSUIT_EVASION_ID not in gymnasium.registry:
-        gymnasium.register(
-            id=PURSUIT_EVASION_ID,
-            entry_point="flfalcon.envs.pursuit_evasion:PursuitEvasionEnv",
-            max_episode_steps=None,
-        )
-    if PURSUIT_EVASION_V1_ID not in gymnasium.registry:
-        gymnasium.register(
-            id=PURSUIT_EVASION_V1_ID,
-            entry_point="flfalcon.envs.pursuit_evasion_v1:PursuitEvasionV1Env",
-            max_episode_steps=None,
-        )
-    if MINIGRID_SYMBOLIC_ID not in gymnasium.registry:
-        gymnasium.register(
-            id=MINIGRID_SYMBOLIC_ID,
-            entry_point="flfalcon.envs.minigrid_symbolic:make_symbolic_minigrid",
-        )
+    for env_id, entry_point, limit in _REGISTRY:
+        if env_id not in gymnasium.registry:
+            gymnasium.register(id=env_id, entry_point=entry_point, **limit)
+
+
+# id, entry point, and the time limit gymnasium.make adds: none for the paper's domains, which
+# end their trials themselves; MiniGrid's own for the MiniGrid room (the registry's default).
+_REGISTRY = (
+    (MINEFIELD_ID, "flfalcon.envs.minefield:MinefieldEnv", {"max_episode_steps": None}),
+    (
+        PURSUIT_EVASION_ID,
+        "flfalcon.envs.pursuit_evasion:PursuitEvasionEnv",
+        {"max_episode_steps": None},
+    ),
+    (
+        PURSUIT_EVASION_V1_ID,
+        "flfalcon.envs.pursuit_evasion_v1:PursuitEvasionV1Env",
+        {"max_episode_steps": None},
+    ),
+    (MINIGRID_SYMBOLIC_ID, "flfalcon.envs.minigrid_symbolic:make_symbolic_minigrid", {}),
+)
