@@ -391,27 +391,21 @@ def resolved_parameters(
 
 
 def _is_paper_domain_id(env_id: str) -> bool:
-    """Whether the registered ``env_id`` is one of the paper's domains (its entry point's)."""
+    """Whether the registered ``env_id`` is one of the paper's domains.
+
+    The same test as ``agents.presets.is_paper_domain``, on the class the id's entry point names
+    (``paper_domain = True``), so that no environment has to be built.
+    """
     import gymnasium as gym
 
     from flfalcon.envs import register_environments
 
     register_environments()
-
     try:
-        entry = gym.spec(env_id).entry_point
+        creator = gym.envs.registration.load_env_creator(gym.spec(env_id).entry_point)
     except Exception:  # an unknown id: reported where the experiment is validated
         return False
-    module = entry.split(":")[0] if isinstance(entry, str) else getattr(entry, "__module__", "")
-    return module in PAPER_DOMAIN_MODULES
-
-
-#: The modules of the paper's domains (their envs say ``paper_domain = True``).
-PAPER_DOMAIN_MODULES = (
-    "flfalcon.envs.minefield",
-    "flfalcon.envs.pursuit_evasion",
-    "flfalcon.envs.pursuit_evasion_v1",
-)
+    return bool(getattr(creator, "paper_domain", False))
 
 
 def _system(label: str, table: Any) -> SystemSpec:
