@@ -485,11 +485,14 @@ class FalconAgent(Agent):
         # The reward as (3) needs it: as it is, or mapped into [0, 1 - γ] (rules/reward_scaling).
         scaled = self.rewards.scaled(reward, net)
         self._follow_reward_map()
-        terminal = (
-            bootstrap_value(0.0, True, success)
-            if c.terminal_values == "outcome"
-            else self.rewards.terminal_value
-        )
+        # The value after a terminal step; read only when the step is one.
+        terminal = 0.0
+        if terminated:
+            terminal = (
+                bootstrap_value(0.0, True, success)
+                if c.terminal_values == "outcome"
+                else self.rewards.terminal_value
+            )
         if c.epsilon_schedule == "steps":
             self._epsilon = max(self._epsilon - c.epsilon_decay, c.min_epsilon)
         if self._compiled:
