@@ -497,3 +497,55 @@ def test_kernels_agree_on_a_learning_network():
         results = [net.learn(x, rho) for net in nets]
         assert results[0] == results[1]
     np.testing.assert_array_equal(nets[0].templates(), nets[1].templates())
+
+
+def match_tracking_ladder(pairs):
+    """A network whose search fails ``pairs`` jumps in a row before it resonates.
+
+    Input x = (1, 0), so a node's state match is w_0; choice over the state field only, with
+    γ = 1/3 and α = 0.1: T = r / 3 with r = w_0 / (0.1 + w_0 + w_1), and the uncommitted node's
+    r is 1 / 2.1 = 0.476. Pair i has match s_i = 0.5 + 0.011 i and r falling with i from 0.82
+    by 0.02 a pair (w_1 sets it):
+    - A_i fails the reward vigilance (R template 0.2 < 0.5), so it only raises ρ^1 to
+      s_i + 0.001 when B_i is tried;
+    - B_i (match s_i - 0.005) passes the reward field, so it is the next jump's target, and
+      fails, being under the raised ρ^1. B_{i+1}'s match is again above it.
+    The last node, C, matches fully and has the lowest choice: it resonates.
+    """
+    nodes = []
+    for i in range(pairs):
+        s = 0.5 + 0.011 * i
+        for match, ratio, reward in ((s, 0.82 - 0.02 * i, 0.2), (s - 0.005, 0.81 - 0.02 * i, 0.9)):
+            nodes.append([(match, match / ratio - 0.1 - match), (1.0, 0.0), (reward, 1 - reward)])
+    nodes.append([(1.0, 0.9), (1.0, 0.0), (0.9, 0.1)])  # C: r = 1 / 2.0, under every pair's
+    inputs = [np.array([1.0, 0.0]), np.array([1.0, 0.0]), np.array([1.0, 0.0])]
+    return nodes, inputs, (0.3, 0.0, 0.5)
+
+
+@pytest.mark.parametrize("pairs", [3, 8, 9, 14])
+def test_a_search_that_fails_many_jumps_walks_the_rest_in_choice_order(kernel, pairs):
+    # The compiled search jumps at most 8 times, then walks the remaining candidates sorted by
+    # choice (kernels._descending): 8 or more failing pairs need that walk, 3 do not. Every
+    # kernel must find what Algorithm 1, node by node, finds: C, with the same ρ^1.
+    nodes, inputs, vigilances = match_tracking_ladder(pairs)
+    expected = loop_search(nodes, inputs, vigilances, [0], [0.1] * 3, [1 / 3] * 3, 0.001, False)
+    assert expected[0] == 2 * pairs  # C, past every pair
+    net = network(nodes, kernel=kernel)
+    result = net.search(inputs, vigilances, [0])
+    assert (result.node, result.state_vigilance) == expected
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.lists(st.sampled_from([0.0, 0.25, 0.5, 1.0, -0.0]), max_size=40),
+    st.data(),
+)
+def test_descending_order_is_a_stable_sort_by_falling_value(values, data):
+    # kernels._descending replaces np.argsort(-values, kind="mergesort") over the selected
+    # indices (ties kept in index order); coarse values make many ties.
+    values = np.array(values, dtype=float)
+    selected = np.array(data.draw(st.lists(st.booleans(), min_size=values.size,
+                                           max_size=values.size)), dtype=bool)  # fmt: skip
+    chosen = np.flatnonzero(selected)
+    expected = chosen[np.argsort(-values[chosen], kind="mergesort")]
+    np.testing.assert_array_equal(kernels._descending(values, selected), expected)

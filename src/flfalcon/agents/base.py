@@ -87,6 +87,8 @@ class TrainingHistory:
 
 def info_dict(info) -> Mapping:
     """The env's ``info``: a dict, or None for an empty one; anything else raises."""
+    if type(info) is dict:  # what envs return: one type check instead of an ABC's
+        return info
     if info is None:
         return {}
     if not isinstance(info, Mapping):
@@ -99,6 +101,8 @@ def check_action(action, n_actions: int, start: int = 0) -> int:
 
     Anything but an integer in start..start+n_actions-1 raises ``ValueError``.
     """
+    if type(action) is int and start <= action < start + n_actions:  # the usual case, cheaply
+        return action - start
     if isinstance(action, np.ndarray) and action.shape == ():
         action = action.item()
     if (
@@ -130,9 +134,12 @@ def check_reward(reward) -> float:
 def action_mask_of(info: dict | None, n_actions: int) -> np.ndarray:
     """``info["action_mask"]`` as booleans, or every action valid when the env gives none."""
     info = info_dict(info)
-    if info.get("action_mask") is None:
+    mask = info.get("action_mask")
+    if mask is None:
         return np.ones(n_actions, dtype=bool)
-    mask = np.asarray(info["action_mask"], dtype=bool)
+    if type(mask) is np.ndarray and mask.dtype == np.bool_ and mask.shape == (n_actions,):
+        return mask  # what np.asarray would return: the array itself
+    mask = np.asarray(mask, dtype=bool)
     if mask.shape != (n_actions,):
         raise ValueError(
             f"info['action_mask'] must hold {n_actions} booleans, got shape {mask.shape}"

@@ -53,10 +53,13 @@ def observation_key(obs) -> tuple | None:
     None for anything but a numeric array (bool, int or float), which is checked afresh each
     time. dtype and shape are part of the key, so bytes read as another dtype are another key.
     """
-    try:
-        array = np.asarray(obs)
-    except (TypeError, ValueError):  # e.g. a ragged list, or a tuple of arrays
-        return None
+    if type(obs) is np.ndarray:  # what envs return: np.asarray would hand back obs itself
+        array = obs
+    else:
+        try:
+            array = np.asarray(obs)
+        except (TypeError, ValueError):  # e.g. a ragged list, or a tuple of arrays
+            return None
     if array.dtype.kind not in "biuf":
         return None
     return (array.dtype.str, array.shape, array.tobytes())

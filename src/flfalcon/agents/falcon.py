@@ -310,6 +310,13 @@ class FalconAgent(Agent):
     def _q_all(self, state_overlap: np.ndarray, state_norm: float) -> np.ndarray:
         """Q(s, a) of every action in one batched search: the rows share the state overlap."""
         net = self.network
+        if self._compiled:  # the batched lookup observe_step makes for Q(s', ·), bit for bit
+            alphas, gammas, sizes, _ = self._network_parameters
+            weights, weight_norms, _, _ = net.node_arrays()
+            return falcon_step.q_values_step(
+                weights, weight_norms, net.n_nodes, alphas, gammas, sizes,
+                self._step_floats, self._step_ints, state_overlap, state_norm,
+            )  # fmt: skip
         if net.n_nodes == 0:
             return np.full(self.n_actions, self.config.initial_q)
         nodes, _, _ = net.search_batch(
@@ -449,6 +456,8 @@ class FalconAgent(Agent):
 
     def _polarity(self, reward: float, success: bool, info: dict) -> int:
         polarity = info.get("polarity")
+        if type(polarity) is int and (polarity == 0 or polarity == 1):  # the usual case
+            return polarity
         if polarity is not None:
             if not isinstance(polarity, numbers.Real | np.bool_) or polarity not in (0, 1):
                 raise ValueError(f"info['polarity'] must be 0, 1 or None, got {polarity!r}")

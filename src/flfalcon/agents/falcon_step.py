@@ -183,39 +183,47 @@ def _q_value(weights, node, fp, ip):
 
 
 @kernels.jitable
-def _next_max_q(weights, weight_norms, n, alphas, gammas, sizes, fp, ip, overlap, norm, mask):
-    """max over the valid actions of s' (all, when none is valid) of Q(s', a')."""
+def _q_all(weights, weight_norms, n, alphas, gammas, sizes, fp, ip, overlap, norm):
+    """Q(s, a) of every action, in one batched search whose rows share the state overlap."""
     n_actions = ip[I_N_ACTIONS]
     state_size = ip[I_STATE_SIZE]
     q = np.empty(n_actions)
     if n == 0:
         q[:] = fp[F_INITIAL_Q]
-    else:
-        stacked = np.empty((3, n_actions, n))
+        return q
+    stacked = np.empty((3, n_actions, n))
+    for j in range(n):
+        stacked[0, 0, j] = overlap[j]
+    for a in range(n_actions):
         for j in range(n):
-            stacked[0, 0, j] = overlap[j]
-        for a in range(n_actions):
-            for j in range(n):
-                stacked[1, a, j] = weights[state_size + a, j]
-                stacked[2, a, j] = weight_norms[REWARD, j]
-        input_norms = np.array([norm, 1.0, 2.0])
-        vigilances = np.array([fp[F_Q_VIGILANCE_1], fp[F_Q_VIGILANCE_2], fp[F_Q_VIGILANCE_3]])
-        in_choice = np.array([True, True, False])
-        nodes, _, _ = kernels.search_rows(
-            stacked,
-            weight_norms,
-            input_norms,
-            vigilances,
-            in_choice,
-            alphas,
-            gammas,
-            sizes,
-            fp[F_MATCH_TRACKING],
-            n < 0,  # False, at run time (see NOTE)
-            n_actions > 1,
-        )
-        for a in range(n_actions):
-            q[a] = _q_value(weights, nodes[a], fp, ip)
+            stacked[1, a, j] = weights[state_size + a, j]
+            stacked[2, a, j] = weight_norms[REWARD, j]
+    input_norms = np.array([norm, 1.0, 2.0])
+    vigilances = np.array([fp[F_Q_VIGILANCE_1], fp[F_Q_VIGILANCE_2], fp[F_Q_VIGILANCE_3]])
+    in_choice = np.array([True, True, False])
+    nodes, _, _ = kernels.search_rows(
+        stacked,
+        weight_norms,
+        input_norms,
+        vigilances,
+        in_choice,
+        alphas,
+        gammas,
+        sizes,
+        fp[F_MATCH_TRACKING],
+        n < 0,  # False, at run time (see NOTE)
+        n_actions > 1,
+    )
+    for a in range(n_actions):
+        q[a] = _q_value(weights, nodes[a], fp, ip)
+    return q
+
+
+@kernels.jitable
+def _next_max_q(weights, weight_norms, n, alphas, gammas, sizes, fp, ip, overlap, norm, mask):
+    """max over the valid actions of s' (all, when none is valid) of Q(s', a')."""
+    n_actions = ip[I_N_ACTIONS]
+    q = _q_all(weights, weight_norms, n, alphas, gammas, sizes, fp, ip, overlap, norm)
     any_valid = False
     for a in range(n_actions):
         any_valid = any_valid or mask[a]
@@ -550,13 +558,23 @@ def _build(digest):
                 ties += 1
         return node, best, ties
 
+    def q_values_step(weights, weight_norms, n, alphas, gammas, sizes, fp, ip, overlap, norm):
+        """Q(s, a) of every action (the agent's ``_q_all``), as ``observe_step`` reads Q(s', ·)."""
+        _ = digest
+        return _q_all(weights, weight_norms, n, alphas, gammas, sizes, fp, ip, overlap, norm)
+
     def state_overlap_into(weights, n, start, stop, x, out):
         """|x ∧ w_j^1| of every node into the buffer ``out``; the state field is rows start:stop."""
         _ = digest
         kernels.field_overlap_into(weights, start, stop, n, x, out)
 
     compile_ = kernels.compile_kernel
-    return compile_(observe_step), compile_(act_step), compile_(state_overlap_into)
+    return (
+        compile_(observe_step),
+        compile_(act_step),
+        compile_(q_values_step),
+        compile_(state_overlap_into),
+    )
 
 
 def _digest() -> str:
@@ -570,6 +588,6 @@ def _digest() -> str:
 
 
 if AVAILABLE:
-    observe_step, act_step, state_overlap_into = _build(_digest())
+    observe_step, act_step, q_values_step, state_overlap_into = _build(_digest())
 else:  # pragma: no cover
-    observe_step = act_step = state_overlap_into = None
+    observe_step = act_step = q_values_step = state_overlap_into = None

@@ -72,10 +72,15 @@ def compile_kernel(function):
     # A read-only install used by someone whose home is not writable (a container's usual
     # set-up) gives numba no place to cache, and ``cache=True`` then raises RuntimeError ("no
     # locator available") at import: compile without the cache instead, once per process.
+    # error_model="numpy": a float division is not checked for a zero divisor. No kernel
+    # divides by zero (every divisor is α + |w| with α > 0, a norm tested > 0, or a constant),
+    # so results are unchanged, bit for bit; without the per-element check the search's
+    # division loops vectorize (about 10 % off a search, benchmarks/bench_agent.py).
+    options = {"nogil": True, "error_model": "numpy"}
     try:
-        return njit(cache=True, nogil=True)(function)
+        return njit(cache=True, **options)(function)
     except RuntimeError:
-        return njit(cache=False, nogil=True)(function)
+        return njit(cache=False, **options)(function)
 
 
 # After this many failed jumps a search sorts the rest of its candidates.
@@ -191,9 +196,7 @@ def _search_rows(
             untried[target] = False
         if not done:
             # Many failed jumps: walk the rest in descending choice (stable on ties).
-            remaining = np.flatnonzero(untried)
-            order = remaining[np.argsort(-choice[remaining], kind="mergesort")]
-            for j in order:
+            for j in _descending(choice, untried):
                 resonant = passes[j] and state_match[j] >= vigilance
                 if resonant or (allow_perfect_mismatch and state_match[j] >= 1.0):
                     node = j
@@ -206,6 +209,50 @@ def _search_rows(
         vigilance_out[b] = vigilance
         mismatch_out[b] = mismatch
     return nodes, vigilance_out, mismatch_out
+
+
+@jitable
+def _descending(values, selected):
+    """The indices where ``selected`` holds, by descending value, ties in index order.
+
+    What ``np.argsort(-values[i], kind="mergesort")`` orders, by a bottom-up merge sort written
+    out: numba's own argsort and flatnonzero added 1.5 s to the search's first compile.
+    """
+    m = 0
+    for j in range(selected.size):
+        m += selected[j]
+    order = np.empty(m, dtype=np.int64)
+    k = 0
+    for j in range(selected.size):
+        if selected[j]:
+            order[k] = j
+            k += 1
+    spare = np.empty(m, dtype=np.int64)
+    width = 1
+    while width < m:
+        for low in range(0, m, 2 * width):
+            middle = min(low + width, m)
+            high = min(low + 2 * width, m)
+            i, j, k = low, middle, low
+            while i < middle and j < high:
+                if values[order[j]] > values[order[i]]:  # only a strictly larger one overtakes
+                    spare[k] = order[j]
+                    j += 1
+                else:
+                    spare[k] = order[i]
+                    i += 1
+                k += 1
+            while i < middle:
+                spare[k] = order[i]
+                i += 1
+                k += 1
+            while j < high:
+                spare[k] = order[j]
+                j += 1
+                k += 1
+        order, spare = spare, order
+        width *= 2
+    return order
 
 
 def _field_overlap(weights, start, stop, n, x):
