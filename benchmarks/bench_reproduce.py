@@ -31,7 +31,8 @@ What is measured
   (runs x measured seconds per run), divided by the workers (default: every core). That assumes
   the workers run in parallel at the speed one process has now; on a busy machine it is a lower
   bound. ``--full`` also runs ``flfalcon reproduce NAME --out TMP --force --no-progress`` in a
-  subprocess and times its wall clock.
+  subprocess, as a fresh install would (an empty ``NUMBA_CACHE_DIR``: every worker compiles),
+  times its wall clock, and checks its ``summary.csv`` against ``docs/figures/NAME_summary.csv``.
 * ``--manifest PATH`` reads the per-run seconds a finished reproduction recorded (in the
   ``runs.jsonl`` beside its ``manifest.json``, or in an older manifest itself) and prints them
   beside the measured ones.
@@ -76,6 +77,7 @@ HEADLINE = "fl-falcon-polarizedq"
 BUILDS = ("compiled", "search")
 # Issue 17's rows: (the figure the issue started from, floor, goal), seconds of wall time.
 TARGETS = {"minefield": (285.0, 150.0, 60.0), "pursuit": (70.0, 35.0, 15.0)}
+REPOSITORY = Path(__file__).resolve().parent.parent
 
 
 @contextlib.contextmanager
@@ -182,24 +184,40 @@ def manifest_seconds(path: Path) -> dict[str, list[float]]:
     return found
 
 
-def run_full(experiment: str, workers: int) -> tuple[float, int]:
-    """Time `flfalcon reproduce EXPERIMENT` in a subprocess, into a fresh temporary directory."""
+def run_full(experiment: str, workers: int) -> tuple[float, int, str]:
+    """Time `flfalcon reproduce EXPERIMENT` as a fresh install runs it, into a temporary directory.
+
+    "Fresh" means an empty ``NUMBA_CACHE_DIR``, so every worker compiles the kernels as a first
+    run after installation does. Returns the wall seconds, the exit status, and whether the
+    summary is byte-identical to the committed reference (``docs/figures/NAME_summary.csv``).
+    """
     command = shutil.which("flfalcon", path=str(Path(sys.executable).parent)) or shutil.which(
         "flfalcon"
     )
     if command is None:
         raise SystemExit("--full needs the flfalcon command (pip install -e .)")
     out = Path(tempfile.mkdtemp(prefix="flfalcon-reproduce-"))
+    cache = Path(tempfile.mkdtemp(prefix="flfalcon-numba-cache-"))
     argv = [command, "reproduce", experiment, "--out", str(out), "--force", "--no-progress"]
     argv += ["--workers", str(workers)]
-    print(f"running: {' '.join(argv)}", flush=True)
+    print(f"running: NUMBA_CACHE_DIR={cache} (empty) {' '.join(argv)}", flush=True)
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
+    reference = REPOSITORY / "docs" / "figures" / f"{experiment}_summary.csv"
     try:
         start = time.perf_counter()
-        completed = subprocess.run(argv, stdout=subprocess.DEVNULL, check=False)
+        completed = subprocess.run(argv, stdout=subprocess.DEVNULL, env=env, check=False)
         seconds = time.perf_counter() - start
+        summary = out / "summary.csv"
+        if not summary.is_file() or not reference.is_file():
+            identical = "not compared (a summary is missing)"
+        elif summary.read_bytes() == reference.read_bytes():
+            identical = f"byte-identical to {reference.relative_to(REPOSITORY)}"
+        else:
+            identical = f"DIFFERS from {reference.relative_to(REPOSITORY)}"
     finally:
         shutil.rmtree(out, ignore_errors=True)
-    return seconds, completed.returncode
+        shutil.rmtree(cache, ignore_errors=True)
+    return seconds, completed.returncode, identical
 
 
 def fmt_minutes(seconds: float) -> str:
@@ -372,9 +390,10 @@ def main(argv: list[str] | None = None) -> int:
             )
         full = None
         if args.full:
-            full, code = run_full(name, args.workers)
+            full, code, identical = run_full(name, args.workers)
             status = "" if code == 0 else f" (exit status {code})"
-            print(f"  MEASURED now (--full): {fmt_minutes(full)} wall{status}")
+            print(f"  MEASURED now (--full, cold numba cache): {fmt_minutes(full)} wall{status}")
+            print(f"  summary.csv: {identical}")
         print()
         if complete:
             start_figure, floor, goal = TARGETS[name]

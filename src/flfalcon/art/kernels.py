@@ -133,15 +133,23 @@ def _search_rows(
                     state_match[j] = overlaps[0, b, j] / norm0
             else:
                 state_match[:] = 1.0
-        choice[:] = state_term
+        # The other choice fields' terms, added in field order; the first addition reads the
+        # state term itself. (Copying it first with choice[:] = state_term cost 1.7 s of
+        # compile and was slower.)
+        copied = False
         for k in range(1, n_fields):
             if in_choice[k]:
                 gamma = contributions[k]
                 alpha = choice_parameters[k]
+                source = choice if copied else state_term
                 for j in range(n):
-                    choice[j] = choice[j] + gamma * overlaps[k, b, j] / (
+                    choice[j] = source[j] + gamma * overlaps[k, b, j] / (
                         alpha + template_norms[k, j]
                     )
+                copied = True
+        if not copied:
+            for j in range(n):
+                choice[j] = state_term[j]
         for j in range(n):
             untried[j] = choice[j] >= uncommitted_choice
         passes[:] = True
