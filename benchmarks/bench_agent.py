@@ -444,6 +444,56 @@ def breakdown(bench: AgentBench, reps: int) -> dict[str, float]:
     return {part: statistics.median(values) if values else None for part, values in times.items()}
 
 
+def time_in_training(kernels, trials: int, timed_trials: int, seed: int):
+    """µs per step (act + observe) of each build in real training, at the end of a long run.
+
+    One agent of each build is trained on the minefield for ``trials - timed_trials`` trials
+    (seed ``seed``), which leaves about 300 nodes at 2,000 trials; the builds then take the
+    last ``timed_trials`` trials, one trial each in turn, each on its own env reset with the
+    same seed, so they see the same machine load and, being bit-identical, take the very same
+    steps (checked). Every act and observe of those trials is timed, garbage collection off.
+    Unlike the replayed steps above, the state is the one training leaves: the ε of the run,
+    the learned Q values, and the nodes committed at the rate training commits them.
+    Returns {build: (step seconds, nodes at the end)}.
+    """
+    agents, envs, times = {}, {}, {}
+    for kernel in kernels:
+        env = gym.make(ENV_ID)
+        agent = flfalcon.make_agent(PRESET, env, seed=seed, search_kernel=SEARCH_KERNEL[kernel])
+        if kernel == "search":
+            agent._compiled = False
+        agent.learn(env, trials - timed_trials, seed=seed)
+        agents[kernel], envs[kernel], times[kernel] = agent, env, []
+        spent = [0.0]
+
+        def timed_act(obs, info=None, agent=agent, spent=spent):
+            start = time.perf_counter()
+            action = type(agent).act(agent, obs, info)
+            spent[0] += time.perf_counter() - start
+            return action
+
+        def timed_observe(*args, agent=agent, spent=spent, out=times[kernel]):
+            start = time.perf_counter()
+            type(agent).observe(agent, *args)
+            out.append(spent[0] + time.perf_counter() - start)
+            spent[0] = 0.0
+
+        agent.act, agent.observe = timed_act, timed_observe  # on the instance only
+    records = {kernel: [] for kernel in kernels}
+    for trial in range(timed_trials):
+        for kernel in kernels:
+            gc.disable()
+            record = agents[kernel].run_trial(
+                envs[kernel], trial, seed=seed + 1 if trial == 0 else None
+            )
+            gc.enable()
+            records[kernel].append((record.steps, record.outcome, record.code_population))
+    first, *others = (records[k] for k in kernels)
+    if any(other != first for other in others):
+        raise AssertionError(f"in training, the {kernels} agents took different trials")
+    return {k: (times[k], agents[k].network.n_nodes) for k in kernels}
+
+
 # ---------------------------------------------------------------------------- artlib
 
 
@@ -589,13 +639,31 @@ def verdict(value: float, floor: float, goal: float, higher_is_better: bool) -> 
     return "GOAL" if met(goal) else "FLOOR" if met(floor) else "MISSED"
 
 
-def issue_17_rows(kernels, ours, theirs) -> list[list[str]]:
+def issue_17_rows(kernels, ours, theirs, training=None) -> list[list[str]]:
     """The agent-level rows of issue 17's table, for the compiled build and its references."""
     rows = []
     median = statistics.median
     others = [k for k in kernels if k != "compiled"]
     if "compiled" not in kernels:
         return [["(the compiled build was not timed)", "-", "-", "-", "-", "-"]]
+    if training is not None:
+        steps, nodes = training["compiled"]
+        step = median(steps)
+        reference = ", ".join(
+            f"{k} {fmt_us(median(training[k][0]))} µs "
+            f"({median(training[k][0]) / step:.1f}x the compiled step)"
+            for k in others
+        )
+        rows.append(
+            [
+                f"fl-falcon-polarizedq step in training, N = {nodes:,} at the end",
+                reference or "-",
+                "<= 40 µs",
+                "<= 15 µs",
+                f"{fmt_us(step)} µs (min {fmt_us(min(steps))})",
+                verdict(step, 40e-6, 15e-6, higher_is_better=False),
+            ]
+        )
     if (300, "compiled") in ours:
         step = median(ours[300, "compiled"].steps)
         reference = ", ".join(
@@ -605,7 +673,7 @@ def issue_17_rows(kernels, ours, theirs) -> list[list[str]]:
         )
         rows.append(
             [
-                "fl-falcon-polarizedq step at N = 300",
+                "fl-falcon-polarizedq step at N = 300, replayed steps interleaved",
                 reference or "-",
                 "<= 40 µs",
                 "<= 15 µs",
@@ -725,6 +793,19 @@ def main(argv: list[str] | None = None) -> int:
         help="also time each part of a step alone (DCA, overlaps, lookups, LEARN) per N and kernel",
     )
     parser.add_argument("--seed", type=int, default=0, help="workload seed (default 0)")
+    parser.add_argument(
+        "--training-trials",
+        type=int,
+        default=2000,
+        help="length of the training run whose last trials are timed (default 2000, the "
+        "minefield experiment's; 0 skips the in-training measure)",
+    )
+    parser.add_argument(
+        "--timed-trials",
+        type=int,
+        default=200,
+        help="trials timed at the end of that run (default 200)",
+    )
     args = parser.parse_args(argv)
     began = time.perf_counter()
 
@@ -852,10 +933,30 @@ def main(argv: list[str] | None = None) -> int:
             print(f"| {label} | {cells} |")
         print()
 
+    training = None
+    if args.training_trials > args.timed_trials > 0 and "compiled" in args.kernels:
+        training = time_in_training(
+            args.kernels, args.training_trials, args.timed_trials, args.seed
+        )
+        print(
+            f"In training: µs per step (act + observe) over the last {args.timed_trials} of "
+            f"{args.training_trials} minefield trials, the builds taking turns trial by trial"
+        )
+        print()
+        print("| kernel | steps | median µs | mean µs | min µs | nodes at the end |")
+        print("|---|---:|---:|---:|---:|---:|")
+        for kernel, (steps, nodes) in training.items():
+            print(
+                f"| {kernel} | {len(steps):,} | {fmt_us(statistics.median(steps))} | "
+                f"{fmt_us(statistics.fmean(steps))} | {fmt_us(min(steps))} | {nodes:,} |"
+            )
+        print()
+        notes.append(f"in training, the {', '.join(args.kernels)} agents took the same trials")
+
     print("Targets of issue 17 (medians; each beside its reference measured in this run):")
     print("| measure | reference (this run) | floor | goal | measured | verdict |")
     print("|---|---|---|---|---|---|")
-    for row in issue_17_rows(args.kernels, ours, theirs):
+    for row in issue_17_rows(args.kernels, ours, theirs, training):
         print("| " + " | ".join(row) + " |")
     for kernel in args.kernels:
         if (1000, kernel) in ours and (10000, kernel) in ours:
