@@ -115,6 +115,48 @@ def test_compiled_step_follows_the_generic_alternatives(overrides):
     )
 
 
+class OneStepEnv(gym.Env):
+    """One state, one action, one step a trial; the reward is -1, but -5 on trial 10."""
+
+    observation_space = gym.spaces.Discrete(1)
+    action_space = gym.spaces.Discrete(1)
+
+    def __init__(self):
+        self.trial = -1
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.trial += 1
+        return 0, {}
+
+    def step(self, action):
+        return 0, -5.0 if self.trial == 10 else -1.0, True, False, {}
+
+
+@pytest.mark.parametrize("preset", ["td-falcon", "fl-falcon-certaintyq"])
+@pytest.mark.parametrize("initial_q_rule", ["fixed", "zero_return"])
+def test_compiled_step_rereads_q_after_the_reward_range_widens(preset, initial_q_rule):
+    # Greedy (ε = 0, Q-value action selection): every act reads Q(s, ·), which observe reuses
+    # for Q(s, a) unless the network changed in between. On trial 10 the reward -5 widens the
+    # observed range in observe, before the step's lookups, and so moves the learned Q(s, a):
+    # the Q that act read is stale then. With "fixed", initial Q stays put, so only the
+    # network's revision can tell.
+    runs = []
+    for kernel in ("numba", "numpy"):
+        env = OneStepEnv()
+        agent = make_agent(
+            preset, env, seed=3, search_kernel=kernel, initial_epsilon=0.0, min_epsilon=0.0,
+            action_selection="q_values", initial_q_rule=initial_q_rule,
+        )  # fmt: skip
+        agent.learn(env, 12, seed=4)
+        assert agent.rewards.mapping.low == -5.0  # the range did widen
+        runs.append((agent.network.get_state(), agent.q_values(0)))
+    (compiled, q_compiled), (reference, q_reference) = runs
+    for name in reference:
+        assert compiled[name].tobytes() == reference[name].tobytes(), name
+    assert q_compiled.tobytes() == q_reference.tobytes()
+
+
 def test_compiled_step_sees_changes_made_outside_it():
     """A network changed by hand between steps (as the benchmark restores it) is re-read."""
     env = gym.make("flfalcon/Minefield-v0")

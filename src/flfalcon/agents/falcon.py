@@ -244,12 +244,13 @@ class FalconAgent(Agent):
         return encoded
 
     def _buffered_state(self, obs, compute: bool = True) -> list:
-        """The compiled step's state cache: [x, |x|, overlap buffer, revision it is exact for].
+        """The compiled step's state cache: [x, |x|, overlap buffer, revision it is exact for,
+        Q(s, ·), (revision, initial Q) that Q(s, ·) was read at].
 
         The buffer is as long as the network's capacity, so the compiled step can patch it in
         place, a committed node included. It is exact while the network's revision is the one
         stored; with ``compute`` a stale buffer is computed afresh, otherwise the caller (the
-        compiled step) does it.
+        compiled step) does it. Q(s, ·) is kept by :meth:`_buffered_q_values`.
         """
         key = observation_key(obs)
         buffers = self._buffers
@@ -261,7 +262,7 @@ class FalconAgent(Agent):
                 buffer = buffers.pop(next(iter(buffers)))[2]
             if buffer is None or buffer.size < net.capacity:
                 buffer = np.empty(net.capacity)
-            entry = [*self._encode(obs, key), buffer, -1]
+            entry = [*self._encode(obs, key), buffer, -1, None, None]
         if key is not None:
             buffers[key] = entry  # the most recently used last
         if entry[3] != net.revision:
@@ -273,6 +274,19 @@ class FalconAgent(Agent):
                 )
                 entry[3] = net.revision
         return entry
+
+    def _buffered_q_values(self, entry: list) -> np.ndarray:
+        """Q(s, ·) of a buffered state, read once per network revision (and initial Q).
+
+        ``act`` reads it to explore and ``observe`` then needs Q(s, a) (and Certainty-Q all of
+        Q(s, ·)) from the same, unchanged network: one batched search serves both.
+        """
+        net = self.network
+        stamp = (net.revision, self.config.initial_q)
+        if entry[5] != stamp:  # the entry comes from _buffered_state: its overlaps are exact
+            entry[4] = self._q_all(entry[2][: net.n_nodes], entry[1])
+            entry[5] = stamp
+        return entry[4]
 
     def _after_learning(self, node: int, new_node: bool) -> None:
         """Keep the cached state overlaps exact after node ``node`` learned or was committed."""
@@ -338,6 +352,12 @@ class FalconAgent(Agent):
 
     def q_values(self, obs) -> np.ndarray:
         """Q(s, a) of every action, as the network reads them out (PERFORM-mode lookups)."""
+        return self._q_values_of(obs).copy()  # the agent keeps its own for the step
+
+    def _q_values_of(self, obs) -> np.ndarray:
+        """:meth:`q_values` without the copy, for the agent's own reading (never written to)."""
+        if self._compiled:
+            return self._buffered_q_values(self._buffered_state(obs))
         _, state_norm, overlap = self._state(obs)
         return self._q_all(overlap, state_norm)
 
@@ -376,8 +396,7 @@ class FalconAgent(Agent):
         untried action gets. When every valid action is known to fail, all of them stay.
         """
         if self.config.exploration == "knowledge_based" and mask.any():
-            _, state_norm, overlap = self._state(obs)
-            not_failing = mask & (self._q_all(overlap, state_norm) >= self.config.initial_q)
+            not_failing = mask & (self._q_values_of(obs) >= self.config.initial_q)
             if not_failing.any():
                 mask = not_failing
         return self.random_valid_action(mask)
@@ -611,8 +630,11 @@ class FalconAgent(Agent):
         certainty_value = 0.0
         if c.q_estimate == "certainty":
             # C(s, a) stays in numpy (see falcon_step); the network has not changed yet.
-            q_all = self._q_all(state[2][: net.n_nodes], state[1])
+            q_all = self._buffered_q_values(state)
             certainty_value = certainty(q_all, action, c.certainty_temperature)
+        # Q(s, a), where act (exploring) or Certainty-Q read Q(s, ·) from this very network;
+        # NaN lets the compiled step look it up.
+        known_q = state[4][action] if state[5] == (net.revision, c.initial_q) else np.nan
         alphas, gammas, sizes, rates = self._network_parameters
         weights, weight_norms, confidence, age = net.node_arrays()
         n, _, _, good, bad, reward_vigilance = falcon_step.observe_step(
@@ -641,6 +663,7 @@ class FalconAgent(Agent):
             polarity,
             terminated,
             certainty_value,
+            known_q,
             self.qpolar.good,
             self.qpolar.bad,
             self._reward_vigilance,
@@ -704,7 +727,7 @@ class FalconAgent(Agent):
         With the paper's lookup an action never learned at s reads ``initial_q``, so an
         optimistic initial value sends the agent to try it.
         """
-        q = self.q_values(obs)
+        q = self._q_values_of(obs)
         if mask.any():
             q = np.where(mask, q, -np.inf)
         best = np.flatnonzero(q == q.max())

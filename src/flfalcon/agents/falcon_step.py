@@ -296,11 +296,15 @@ def _build(digest):
         polarity,
         terminated,
         certainty_value,
+        known_q,
         good,
         bad,
         reward_vigilance,
     ):
         """One learning step; returns (n, node, new node, Q_g, Q_b, ρ^3) after it.
+
+        ``known_q`` is Q(s, a) where the caller has read it from this very network (its
+        batched Q(s, ·) lookup finds the same node), NaN otherwise.
 
         ``reward`` is the reward (3) uses (mapped, where a map is in force), ``terminal_value``
         the value after a terminal step, and ``polarity`` -1 where it comes from the TD error.
@@ -316,7 +320,9 @@ def _build(digest):
 
         # 1. Q(s, a) and max_a' Q(s', a').
         q = fp[F_INITIAL_Q]
-        if n > 0:
+        if known_q == known_q:  # not NaN
+            q = known_q
+        elif n > 0:
             node = _q_node(
                 weights,
                 weight_norms,

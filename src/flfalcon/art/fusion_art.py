@@ -208,7 +208,8 @@ class FusionART:
             (int(self._bounds[k]), int(self._bounds[k + 1])) for k in range(n_fields)
         ]
         self._n = 0
-        # Counts every change to the node arrays, so a cache of overlaps knows when it is stale.
+        # Counts every change to the templates, so a cache of overlaps (or of Q values read from
+        # them) knows when it is stale.
         self.revision = 0
         self._allocate(capacity)
 
@@ -742,6 +743,7 @@ class FusionART:
             raise ValueError(f"field {field} needs {stop - start} values in [0, 1], got {values}")
         self._weights[start:stop, node] = values
         self._weight_norms[:, node] = self.input_norms(self._weights[:, node])
+        self.revision += 1
 
     def map_field(self, field: int, scale: np.ndarray, shift: np.ndarray) -> None:
         """Move field ``field`` of every node by w <- scale w + shift, componentwise.
@@ -755,6 +757,7 @@ class FusionART:
         self._weights[start:stop, :n] = np.minimum(np.maximum(moved, 0.0), 1.0)
         for j in range(n):
             self._weight_norms[:, j] = self.input_norms(self._weights[:, j])
+        self.revision += 1
 
     def _overwrite(self, node: int, x: np.ndarray) -> None:
         self._weights[:, node] = x
