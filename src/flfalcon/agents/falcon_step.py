@@ -152,10 +152,13 @@ def _q_node(weights, weight_norms, n, alphas, gammas, sizes, fp, ip, overlap, no
     state_size = ip[I_STATE_SIZE]
     off = n < 0  # a run-time False: a literal would compile another search_rows (see NOTE)
     stacked = np.empty((3, 1, n))
+    # R = (1, 1) overlaps |w^3| fully; the search reads it only where ρ^3 > 0 (not the paper's).
+    reward_read = fp[F_Q_VIGILANCE_3] > 0.0
     for j in range(n):
         stacked[0, 0, j] = overlap[j]
         stacked[1, 0, j] = weights[state_size + action, j]
-        stacked[2, 0, j] = weight_norms[REWARD, j]
+        if reward_read:
+            stacked[2, 0, j] = weight_norms[REWARD, j]
     input_norms = np.array([norm, 1.0, 2.0])
     vigilances = np.array([fp[F_Q_VIGILANCE_1], fp[F_Q_VIGILANCE_2], fp[F_Q_VIGILANCE_3]])
     in_choice = np.array([True, True, False])
@@ -193,11 +196,14 @@ def _q_all(weights, weight_norms, n, alphas, gammas, sizes, fp, ip, overlap, nor
         return q
     stacked = np.empty((3, n_actions, n))
     for j in range(n):
-        stacked[0, 0, j] = overlap[j]
+        stacked[0, 0, j] = overlap[j]  # the rows share it (the other rows' copies are unread)
+    reward_read = fp[F_Q_VIGILANCE_3] > 0.0  # as in _q_node
     for a in range(n_actions):
         for j in range(n):
             stacked[1, a, j] = weights[state_size + a, j]
-            stacked[2, a, j] = weight_norms[REWARD, j]
+        if reward_read:
+            for j in range(n):
+                stacked[2, a, j] = weight_norms[REWARD, j]
     input_norms = np.array([norm, 1.0, 2.0])
     vigilances = np.array([fp[F_Q_VIGILANCE_1], fp[F_Q_VIGILANCE_2], fp[F_Q_VIGILANCE_3]])
     in_choice = np.array([True, True, False])
@@ -220,15 +226,13 @@ def _q_all(weights, weight_norms, n, alphas, gammas, sizes, fp, ip, overlap, nor
 
 
 @kernels.jitable
-def _next_max_q(weights, weight_norms, n, alphas, gammas, sizes, fp, ip, overlap, norm, mask):
-    """max over the valid actions of s' (all, when none is valid) of Q(s', a')."""
-    n_actions = ip[I_N_ACTIONS]
-    q = _q_all(weights, weight_norms, n, alphas, gammas, sizes, fp, ip, overlap, norm)
+def _masked_max(q, mask):
+    """max over the valid actions (all, when none is valid) of q."""
     any_valid = False
-    for a in range(n_actions):
+    for a in range(q.size):
         any_valid = any_valid or mask[a]
     best = -np.inf
-    for a in range(n_actions):
+    for a in range(q.size):
         if (mask[a] or not any_valid) and q[a] > best:
             best = q[a]
     return best
@@ -269,6 +273,11 @@ def _build(digest):
     functions they call from other modules, and numba hashes closure values into its cache key,
     so a change to any of those functions compiles the kernels afresh.
     """
+
+    def q_values(weights, weight_norms, n, alphas, gammas, sizes, fp, ip, overlap, norm):
+        """Q(s, a) of every action (the agent's ``_q_all``); observe_step reads Q(s', ·) so."""
+        _ = digest
+        return _q_all(weights, weight_norms, n, alphas, gammas, sizes, fp, ip, overlap, norm)
 
     def observe_step(
         weights,
@@ -344,19 +353,12 @@ def _build(digest):
                 kernels.field_overlap_into(
                     weights, ip[I_STATE_START], state_size, n, next_x, next_overlap
                 )
-            next_max = _next_max_q(
-                weights,
-                weight_norms,
-                n,
-                alphas,
-                gammas,
-                sizes,
-                fp,
-                ip,
-                next_overlap,
-                next_norm,
-                next_mask,
+            # The module's compiled q_values_step (a global, resolved when this compiles): one
+            # compiled lookup serves both, and a closure over it would defeat numba's cache.
+            next_q = q_values_step(
+                weights, weight_norms, n, alphas, gammas, sizes, fp, ip, next_overlap, next_norm
             )
+            next_max = _masked_max(next_q, next_mask)
 
         # 2. Bounded Q-learning, or the terminal value assigned.
         td_error = temporal_difference_error_scalar(reward, next_max, q, fp[F_DISCOUNT])
@@ -564,11 +566,6 @@ def _build(digest):
                 ties += 1
         return node, best, ties
 
-    def q_values_step(weights, weight_norms, n, alphas, gammas, sizes, fp, ip, overlap, norm):
-        """Q(s, a) of every action (the agent's ``_q_all``), as ``observe_step`` reads Q(s', ·)."""
-        _ = digest
-        return _q_all(weights, weight_norms, n, alphas, gammas, sizes, fp, ip, overlap, norm)
-
     def state_overlap_into(weights, n, start, stop, x, out):
         """|x ∧ w_j^1| of every node into the buffer ``out``; the state field is rows start:stop."""
         _ = digest
@@ -578,7 +575,7 @@ def _build(digest):
     return (
         compile_(observe_step),
         compile_(act_step),
-        compile_(q_values_step),
+        compile_(q_values),
         compile_(state_overlap_into),
     )
 
