@@ -108,11 +108,13 @@ def _search_rows(
             uncommitted_choice = uncommitted_choice + contributions[k] * input_norms[k] / (
                 choice_parameters[k] + field_sizes[k]
             )
-    nodes = np.full(rows, -1, dtype=np.int64)
+    # Every row writes its entry of the outputs. (np.empty throughout: np.full and np.zeros
+    # each cost a tenth of a second of first compile.)
+    nodes = np.empty(rows, dtype=np.int64)
     vigilance_out = np.empty(rows)
-    mismatch_out = np.zeros(rows, dtype=np.bool_)
+    mismatch_out = np.empty(rows, dtype=np.bool_)
     choice = np.empty(n)
-    state_term = np.zeros(n)
+    state_term = np.empty(n)
     state_match = np.empty(n)
     passes = np.empty(n, dtype=np.bool_)
     untried = np.empty(n, dtype=np.bool_)
@@ -127,6 +129,9 @@ def _search_rows(
                 alpha = choice_parameters[0]
                 for j in range(n):
                     state_term[j] = 0.0 + gamma * overlaps[0, b, j] / (alpha + template_norms[0, j])
+            else:
+                for j in range(n):
+                    state_term[j] = 0.0
             norm0 = input_norms[0]
             if norm0 > 0.0:
                 for j in range(n):
