@@ -152,7 +152,8 @@ def _q_node(weights, weight_norms, n, alphas, gammas, sizes, fp, ip, overlap, no
     state_size = ip[I_STATE_SIZE]
     off = n < 0  # a run-time False: a literal would compile another search_rows (see NOTE)
     stacked = np.empty((3, 1, n))
-    # R = (1, 1) overlaps |w^3| fully; the search reads it only where ρ^3 > 0 (not the paper's).
+    # R = (1, 1) overlaps |w^3| fully; the search reads it only where ρ^3 > 0 (the paper's
+    # lookup has ρ^3 = 0).
     reward_read = fp[F_Q_VIGILANCE_3] > 0.0
     for j in range(n):
         stacked[0, 0, j] = overlap[j]

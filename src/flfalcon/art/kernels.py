@@ -75,7 +75,8 @@ def compile_kernel(function):
     # error_model="numpy": a float division is not checked for a zero divisor. No kernel
     # divides by zero (every divisor is α + |w| with α > 0, a norm tested > 0, or a constant),
     # so results are unchanged, bit for bit; without the per-element check the search's
-    # division loops vectorize (about 10 % off a search, benchmarks/bench_agent.py).
+    # division loops vectorize (a fifth off a search replayed from a pursuit run; see
+    # docs/performance.md).
     options = {"nogil": True, "error_model": "numpy"}
     try:
         return njit(cache=True, **options)(function)
