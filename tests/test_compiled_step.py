@@ -183,6 +183,34 @@ def test_compiled_step_sees_changes_made_outside_it():
             assert compiled.tobytes() == reference.tobytes()
 
 
+def test_act_takes_the_direct_code_access_observe_ran_and_only_while_it_holds(monkeypatch):
+    """observe runs DCA on s' for the next act; act reruns it once the network has changed."""
+    env = gym.make("flfalcon/Minefield-v0")
+    agent = make_agent("fl-falcon-polarizedq", env, seed=5)
+    reference = make_agent("fl-falcon-polarizedq", env, seed=5, search_kernel="numpy")
+    for a in (agent, reference):
+        a.learn(env, 60, seed=6)
+        a._epsilon = 0.0  # act always takes Direct Code Access
+    calls = []
+    act_step = falcon_step.act_step
+    monkeypatch.setattr(falcon_step, "act_step", lambda *args: calls.append(1) or act_step(*args))
+    obs, info = env.reset(seed=7)
+    for _ in range(4):  # this layout's trial lasts longer than 4 steps
+        step_actions = [a.act(obs, info) for a in (agent, reference)]
+        assert step_actions[0] == step_actions[1]
+        next_obs, reward, terminated, truncated, next_info = env.step(step_actions[1])
+        assert not (terminated or truncated)
+        for a in (agent, reference):
+            a.observe(obs, step_actions[1], reward, next_obs, terminated, truncated, next_info)
+        obs, info = next_obs, next_info
+    assert len(calls) == 1  # only the first act, which no observe preceded, searched
+    # A change by hand (set_state, as the benchmark restores a network) makes act search again.
+    for a in (agent, reference):
+        a.network.set_state(**a.network.get_state())
+    assert agent.act(obs, info) == reference.act(obs, info)
+    assert len(calls) == 2
+
+
 # ---------------------------------------------------------------- the rules, compiled
 
 

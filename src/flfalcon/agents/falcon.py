@@ -18,6 +18,7 @@ template rows. That gives bit-for-bit the search :meth:`FusionART.search` would 
 from __future__ import annotations
 
 import dataclasses
+import math
 import numbers
 from dataclasses import dataclass
 
@@ -165,6 +166,11 @@ class FalconAgent(Agent):
             # revision the buffer is exact for]; the two most recently used states.
             self._buffers: dict = {}
             self._all_valid = np.ones(self.n_actions, dtype=bool)
+            # observe runs the next act's Direct Code Access on s' where act would run it:
+            # with DCA action selection. Performing uses the adapted ρ^3 (NaN) or a fixed one.
+            self._dca_next = c.action_selection == "direct_code_access"
+            adapted = self._adaptive and c.adapted_vigilance_modes == "learn_and_perform"
+            self._dca_perform_vigilance = math.nan if adapted else c.perform_reward_vigilance
         self._follow_reward_map()
 
     # ------------------------------------------------------------------ properties
@@ -245,7 +251,8 @@ class FalconAgent(Agent):
 
     def _buffered_state(self, obs, compute: bool = True) -> list:
         """The compiled step's state cache: [x, |x|, overlap buffer, revision it is exact for,
-        Q(s, ·), (revision, initial Q) that Q(s, ·) was read at].
+        Q(s, ·), (revision, initial Q) that Q(s, ·) was read at, (revision, performing ρ^3,
+        node, best action, ties) of a Direct Code Access the last observe ran on it].
 
         The buffer is as long as the network's capacity, so the compiled step can patch it in
         place, a committed node included. It is exact while the network's revision is the one
@@ -262,7 +269,7 @@ class FalconAgent(Agent):
                 buffer = buffers.pop(next(iter(buffers)))[2]
             if buffer is None or buffer.size < net.capacity:
                 buffer = np.empty(net.capacity)
-            entry = [*self._encode(obs, key), buffer, -1, None, None]
+            entry = [*self._encode(obs, key), buffer, -1, None, None, None]
         if key is not None:
             buffers[key] = entry  # the most recently used last
         if entry[3] != net.revision:
@@ -404,7 +411,8 @@ class FalconAgent(Agent):
     def _act(self, obs, info: dict | None = None) -> int:
         """ε-greedy action selection with Direct Code Access (Algorithm 2, steps 3-8)."""
         mask = action_mask_of(info, self.n_actions)
-        state = self._state(obs)  # checks the observation; observe() reuses the overlaps
+        # Checks the observation and buffers its overlaps, which observe() reuses.
+        state = self._buffered_state(obs) if self._compiled else self._state(obs)
         if self.rng.random() < self._epsilon:
             self._count_step(exploited=False)
             return self._explore(obs, mask)
@@ -426,25 +434,34 @@ class FalconAgent(Agent):
             return None
         return self._best_action_of(node, deterministic=False)
 
-    def _dca_action_compiled(self, state) -> int | None:
-        """:meth:`_dca_action` with the search and the readout in one compiled call."""
-        _, state_norm, state_overlap = state
+    def _dca_action_compiled(self, entry: list) -> int | None:
+        """:meth:`_dca_action` with the search and the readout in one compiled call, on a
+        state's :meth:`_buffered_state` entry.
+
+        Where the last observe has run it on this very state, network and performing ρ^3
+        (its s'), its result is taken instead: the same search on the same arrays.
+        """
         net = self.network
-        alphas, gammas, sizes, _ = self._network_parameters
-        weights, weight_norms, _, _ = net.node_arrays()
-        node, action, ties = falcon_step.act_step(
-            weights,
-            weight_norms,
-            net.n_nodes,
-            alphas,
-            gammas,
-            sizes,
-            self._step_floats,
-            self._step_ints,
-            state_overlap,
-            state_norm,
-            self.perform_reward_vigilance,
-        )
+        vigilance = self.perform_reward_vigilance
+        done = entry[6]
+        if done is not None and done[0] == net.revision and done[1] == vigilance:
+            node, action, ties = done[2], done[3], done[4]
+        else:
+            alphas, gammas, sizes, _ = self._network_parameters
+            weights, weight_norms, _, _ = net.node_arrays()
+            node, action, ties = falcon_step.act_step(
+                weights,
+                weight_norms,
+                net.n_nodes,
+                alphas,
+                gammas,
+                sizes,
+                self._step_floats,
+                self._step_ints,
+                entry[2],
+                entry[1],
+                vigilance,
+            )
         if node == UNCOMMITTED:
             return None
         if ties > 1:
@@ -637,7 +654,7 @@ class FalconAgent(Agent):
         known_q = state[4][action] if state[5] == (net.revision, c.initial_q) else np.nan
         alphas, gammas, sizes, rates = self._network_parameters
         weights, weight_norms, confidence, age = net.node_arrays()
-        n, _, _, good, bad, reward_vigilance = falcon_step.observe_step(
+        n, _, _, good, bad, reward_vigilance, *next_dca = falcon_step.observe_step(
             weights,
             weight_norms,
             confidence,
@@ -667,11 +684,18 @@ class FalconAgent(Agent):
             self.qpolar.good,
             self.qpolar.bad,
             self._reward_vigilance,
+            self._dca_next,
+            self._dca_perform_vigilance,
         )
         revision = net.adopt_compiled_changes(n)
         state[3] = revision  # the step patched both buffers
         if not terminated:
             following[3] = revision
+            if self._dca_next:  # the next act's Direct Code Access on s', already done
+                vigilance = self._dca_perform_vigilance
+                if vigilance != vigilance:
+                    vigilance = reward_vigilance
+                following[6] = (revision, vigilance, *next_dca)
         if c.q_estimate == "qpolar":
             self.qpolar = QPolarState(good, bad)
         self._reward_vigilance = reward_vigilance

@@ -267,6 +267,59 @@ def _field_norms_into(column, sizes_int, out_column):
         start += sizes_int[k]
 
 
+@kernels.jitable
+def _direct_code_access(
+    weights, weight_norms, n, alphas, gammas, sizes, fp, ip, state_overlap, state_norm, vigilance
+):
+    """Direct Code Access: S, A = all ones, R = (1, 0); returns (node, best action, ties).
+
+    The best action is the first maximum of w_J^2; ``ties`` counts the actions sharing it
+    (the caller draws among them). Node -1 (none resonated) gives action -1. ``vigilance`` is
+    the reward vigilance of performing.
+    """
+    if n == 0:
+        return -1, -1, 0
+    state_size = ip[I_STATE_SIZE]
+    n_actions = ip[I_N_ACTIONS]
+    reward_row = state_size + n_actions
+    stacked = np.empty((3, 1, n))
+    for j in range(n):
+        stacked[0, 0, j] = state_overlap[j]
+        stacked[1, 0, j] = weight_norms[ACTION, j]
+        stacked[2, 0, j] = weights[reward_row, j]
+    input_norms = np.array([state_norm, float(n_actions), 1.0])
+    vigilances = np.array([fp[F_STATE_VIGILANCE], fp[F_PERFORM_ACTION_VIGILANCE], vigilance])
+    state_only = ip[I_DCA_STATE_ONLY] != 0
+    in_choice = np.array([True, not state_only, not state_only])
+    nodes, _, _ = kernels.search_rows(
+        stacked,
+        weight_norms,
+        input_norms,
+        vigilances,
+        in_choice,
+        alphas,
+        gammas,
+        sizes,
+        fp[F_MATCH_TRACKING],
+        n < 0,  # False, at run time (see NOTE)
+        n < 0,
+    )
+    node = nodes[0]
+    if node < 0:
+        return -1, -1, 0
+    best = 0
+    top = weights[state_size, node]
+    for a in range(1, n_actions):
+        if weights[state_size + a, node] > top:
+            top = weights[state_size + a, node]
+            best = a
+    ties = 0
+    for a in range(n_actions):
+        if weights[state_size + a, node] == top:
+            ties += 1
+    return node, best, ties
+
+
 def _build(digest):
     """The step kernels; ``digest`` (of every compiled function they call) keys numba's cache.
 
@@ -310,8 +363,11 @@ def _build(digest):
         good,
         bad,
         reward_vigilance,
+        next_dca,
+        perform_vigilance,
     ):
-        """One learning step; returns (n, node, new node, Q_g, Q_b, ρ^3) after it.
+        """One learning step; returns (n, node, new node, Q_g, Q_b, ρ^3) after it, and the
+        Direct Code Access result (node, best action, ties) on s' (see ``next_dca``).
 
         ``known_q`` is Q(s, a) where the caller has read it from this very network (its
         batched Q(s, ·) lookup finds the same node), NaN otherwise.
@@ -322,6 +378,11 @@ def _build(digest):
         ``state_overlap`` and ``next_overlap`` are capacity-long buffers, exact for the first n
         nodes (``next_overlap`` once computed here when ``next_fresh``); both come back exact for
         the nodes after the step. The arrays must have room for one more node.
+
+        With ``next_dca`` and a non-terminal step, Direct Code Access runs on s' once the
+        network is final, with the reward vigilance of performing ``perform_vigilance`` (NaN:
+        the ρ^3 this step adapted): the act that follows on s' reads it instead of a call of
+        its own, which saves that call's fixed cost. Otherwise it returns (-1, -1, 0).
         """
         _ = digest  # part of the cache key, see _build
         state_size = ip[I_STATE_SIZE]
@@ -502,7 +563,37 @@ def _build(digest):
             reward_vigilance = _adapt(
                 reward_vigilance, _q_value(weights, learned, fp, ip), polarity, fp, ip
             )
-        return n, node, new_node, good, bad, reward_vigilance
+
+        # 8. Direct Code Access on s' for the next act, on the network as it is now.
+        dca_node, dca_best, dca_ties = -1, -1, 0
+        if next_dca and not terminated:
+            vigilance = perform_vigilance
+            if vigilance != vigilance:  # NaN: performing uses the adapted ρ^3
+                vigilance = reward_vigilance
+            dca_node, dca_best, dca_ties = _direct_code_access(
+                weights,
+                weight_norms,
+                n,
+                alphas,
+                gammas,
+                sizes,
+                fp,
+                ip,
+                next_overlap,
+                next_norm,
+                vigilance,
+            )
+        return (
+            n,
+            node,
+            new_node,
+            good,
+            bad,
+            reward_vigilance,
+            dca_node,
+            dca_best,
+            dca_ties,
+        )
 
     def act_step(
         weights,
@@ -517,55 +608,21 @@ def _build(digest):
         state_norm,
         perform_reward_vigilance,
     ):
-        """Direct Code Access: S, A = all ones, R = (1, 0); returns (node, best action, ties).
-
-        The best action is the first maximum of w_J^2; ``ties`` counts the actions sharing it
-        (the caller draws among them). Node -1 (none resonated) gives action -1.
-        """
+        """Direct Code Access on a state (:func:`_direct_code_access`)."""
         _ = digest
-        if n == 0:
-            return -1, -1, 0
-        state_size = ip[I_STATE_SIZE]
-        n_actions = ip[I_N_ACTIONS]
-        reward_row = state_size + n_actions
-        stacked = np.empty((3, 1, n))
-        for j in range(n):
-            stacked[0, 0, j] = state_overlap[j]
-            stacked[1, 0, j] = weight_norms[ACTION, j]
-            stacked[2, 0, j] = weights[reward_row, j]
-        input_norms = np.array([state_norm, float(n_actions), 1.0])
-        vigilances = np.array(
-            [fp[F_STATE_VIGILANCE], fp[F_PERFORM_ACTION_VIGILANCE], perform_reward_vigilance]
-        )
-        state_only = ip[I_DCA_STATE_ONLY] != 0
-        in_choice = np.array([True, not state_only, not state_only])
-        nodes, _, _ = kernels.search_rows(
-            stacked,
+        return _direct_code_access(
+            weights,
             weight_norms,
-            input_norms,
-            vigilances,
-            in_choice,
+            n,
             alphas,
             gammas,
             sizes,
-            fp[F_MATCH_TRACKING],
-            n < 0,  # False, at run time (see NOTE)
-            n < 0,
+            fp,
+            ip,
+            state_overlap,
+            state_norm,
+            perform_reward_vigilance,
         )
-        node = nodes[0]
-        if node < 0:
-            return -1, -1, 0
-        best = 0
-        top = weights[state_size, node]
-        for a in range(1, n_actions):
-            if weights[state_size + a, node] > top:
-                top = weights[state_size + a, node]
-                best = a
-        ties = 0
-        for a in range(n_actions):
-            if weights[state_size + a, node] == top:
-                ties += 1
-        return node, best, ties
 
     def state_overlap_into(weights, n, start, stop, x, out):
         """|x ∧ w_j^1| of every node into the buffer ``out``; the state field is rows start:stop."""
