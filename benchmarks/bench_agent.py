@@ -56,6 +56,8 @@ The agent (seeded, built once per N and kernel, outside every timed region)
   with ``agent.q_values(obs)``: in a running agent the previous step's ``observe`` has just
   computed (and patched) the overlap of ``obs``, its then next state, so only ``next_obs`` costs
   a fresh pass, and the priming also pages in the arrays ``set_state`` freshly allocated. The
+  compiled build's previous ``observe`` has also run Direct Code Access on ``obs`` for this
+  ``act`` (the timed ``observe`` runs it on ``next_obs`` in turn), so the priming does that too. The
   capacity stays above N + 1, so no step pays for the array doubling.
 
 The floor
@@ -287,6 +289,8 @@ class AgentBench:
         if agent._compiled:
             agent._buffers.clear()
         agent.q_values(next_transition.obs)  # what the previous step's observe() left cached
+        if agent._compiled and agent._dca_next:  # and the DCA it ran on its s' for this act
+            agent._dca_result(agent._buffered_state(next_transition.obs))
 
     def step(self, t: Transition):
         agent = self.agent

@@ -435,38 +435,43 @@ class FalconAgent(Agent):
         return self._best_action_of(node, deterministic=False)
 
     def _dca_action_compiled(self, entry: list) -> int | None:
-        """:meth:`_dca_action` with the search and the readout in one compiled call, on a
-        state's :meth:`_buffered_state` entry.
-
-        Where the last observe has run it on this very state, network and performing ρ^3
-        (its s'), its result is taken instead: the same search on the same arrays.
-        """
-        net = self.network
-        vigilance = self.perform_reward_vigilance
-        done = entry[6]
-        if done is not None and done[0] == net.revision and done[1] == vigilance:
-            node, action, ties = done[2], done[3], done[4]
-        else:
-            alphas, gammas, sizes, _ = self._network_parameters
-            weights, weight_norms, _, _ = net.node_arrays()
-            node, action, ties = falcon_step.act_step(
-                weights,
-                weight_norms,
-                net.n_nodes,
-                alphas,
-                gammas,
-                sizes,
-                self._step_floats,
-                self._step_ints,
-                entry[2],
-                entry[1],
-                vigilance,
-            )
+        """:meth:`_dca_action` with the search and the readout compiled, on a state's
+        :meth:`_buffered_state` entry."""
+        node, action, ties = self._dca_result(entry)
         if node == UNCOMMITTED:
             return None
         if ties > 1:
             return self._best_action_of(node, deterministic=False)
         return int(action)
+
+    def _dca_result(self, entry: list) -> tuple[int, int, int]:
+        """Direct Code Access on a buffered state: (node, best action, ties), kept in the entry.
+
+        Where the last observe ran it on this very state (its s'), network and performing ρ^3,
+        its result is taken instead of a search: the same search on the same arrays.
+        """
+        net = self.network
+        vigilance = self.perform_reward_vigilance
+        done = entry[6]
+        if done is not None and done[0] == net.revision and done[1] == vigilance:
+            return done[2], done[3], done[4]
+        alphas, gammas, sizes, _ = self._network_parameters
+        weights, weight_norms, _, _ = net.node_arrays()
+        node, action, ties = falcon_step.act_step(
+            weights,
+            weight_norms,
+            net.n_nodes,
+            alphas,
+            gammas,
+            sizes,
+            self._step_floats,
+            self._step_ints,
+            entry[2],
+            entry[1],
+            vigilance,
+        )
+        entry[6] = (net.revision, vigilance, node, action, ties)
+        return node, action, ties
 
     def _predict(self, obs, info: dict | None = None, deterministic: bool = True) -> int:
         """The greedy action from existing knowledge, without exploration or learning.
