@@ -155,15 +155,15 @@ class FalconAgent(Agent):
         # Template row of Q, the reward field's first value (the next row holds 1 - Q).
         self._reward_row = self.encoder.size + self.n_actions
         self._encoded: dict[tuple, tuple[np.ndarray, float]] = {}
-        # The compiled step (falcon_step) runs act's DCA and all of observe in one call each,
+        # The compiled step (falcon_step) runs all of observe and the next act's DCA in one call,
         # with identical results; the numpy kernel keeps the readable step below as reference.
         self._compiled = falcon_step.AVAILABLE and self.network.kernel == "numba"
         self.rewards = RewardScaler(c.reward_range, c.discount)
         if self._compiled:
             self._step_floats, self._step_ints = falcon_step.parameter_vectors(c, self.network)
             self._network_parameters = self.network.kernel_parameters()
-            # Observation key -> [x, |x|, overlap buffer of capacity length, the network
-            # revision the buffer is exact for]; the two most recently used states.
+            # Observation key -> the state's entry (see _buffered_state: its overlap buffer
+            # and what was read from it); the two most recently used states.
             self._buffers: dict = {}
             self._all_valid = np.ones(self.n_actions, dtype=bool)
             # observe runs the next act's Direct Code Access on s' where act would run it:

@@ -1,4 +1,4 @@
-"""The compiled FALCON step: ``act``'s Direct Code Access and all of ``observe`` in one call each.
+"""The compiled FALCON step: all of ``observe``, and the next ``act``'s search, in one call.
 
 At the sizes a trained agent reaches (a few hundred nodes) a step's arithmetic takes a few µs;
 the rest was Python bookkeeping and the fixed cost of four or five separate kernel calls. Here
@@ -12,7 +12,9 @@ one compiled call does what :meth:`FalconAgent.observe` does after its input che
 5. LEARN: the search, then the template update (1) or (7), the overwrite or the commit, and
    with ``reward_field_update = "assign"`` the reward field set to (Q, 1 - Q);
 6. the confidence reinforcement, the step's ageing, and the patch of the cached overlaps;
-7. the estQ lookup and adaptation.
+7. the estQ lookup and adaptation;
+8. Direct Code Access on s' for the act that follows, which takes it while the network and the
+   performing ρ^3 are unchanged (``act_step`` runs the same search where they are not).
 
 The value rules are not copied here: the kernel calls the functions of :mod:`flfalcon.rules`
 and :mod:`flfalcon.art.equations` themselves, which :func:`~flfalcon.art.kernels.jitable` has
