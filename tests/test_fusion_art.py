@@ -414,6 +414,8 @@ def test_unknown_learning_rule():
         ({"choice_parameters": (0.1, 0.1)}, "choice_parameters needs one value per field"),
         ({"learning_rates": 1.5}, r"learning_rates must lie in \[0, 1\]"),
         ({"choice_parameters": 0.0}, "choice_parameters must be > 0"),
+        ({"match_tracking_step": -0.001}, r"match_tracking_step must lie in \[0, 1\], got -0.001"),
+        ({"match_tracking_step": float("nan")}, r"match_tracking_step must lie in \[0, 1\]"),
     ],
 )
 def test_bad_parameters(kwargs, message):

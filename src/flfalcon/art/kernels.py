@@ -97,7 +97,7 @@ def _search_rows(
     choice_parameters,  # (K,)
     contributions,  # (K,)
     field_sizes,  # (K,) floats: |w^k| of the uncommitted node's all-ones templates
-    step,  # ψ
+    step,  # ψ >= 0 (overlaps, norms and the parameters are >= 0 too: see the jumps)
     allow_perfect_mismatch,
     state_shared,  # every row has row 0's state overlap (the other rows' copies are unread)
 ):
@@ -119,6 +119,12 @@ def _search_rows(
     state_match = np.empty(n)
     passes = np.empty(n, dtype=np.bool_)
     untried = np.empty(n, dtype=np.bool_)
+    candidate = np.empty(n, dtype=np.bool_)
+    tracked = np.empty(n)  # min(m_j + ψ, 1): the state vigilance node j raises when it fails
+    choice_bits = choice.view(np.int64)
+    tracked_bits = tracked.view(np.int64)
+    raised_value = np.empty(1, dtype=np.int64)
+    raised_float = raised_value.view(np.float64)
     for b in range(rows):
         # Choice, match and the static vigilance checks, field by field: each loop runs over
         # contiguous rows and vectorizes; every node still adds its fields in field order
@@ -139,6 +145,8 @@ def _search_rows(
                     state_match[j] = overlaps[0, b, j] / norm0
             else:
                 state_match[:] = 1.0
+            for j in range(n):
+                tracked[j] = min(state_match[j] + step, 1.0)
         # The other choice fields' terms, added in field order; the first addition reads the
         # state term itself. (Copying it first with choice[:] = state_term cost 1.7 s of
         # compile and was slower.)
@@ -164,49 +172,55 @@ def _search_rows(
             norm = input_norms[k]
             if rho > 0.0 and norm > 0.0:
                 for j in range(n):
-                    passes[j] = passes[j] and overlaps[k, b, j] / norm >= rho
+                    passes[j] = passes[j] & (overlaps[k, b, j] / norm >= rho)
             elif rho > 1.0:
                 passes[:] = False
         vigilance = vigilances[0]
         node = -1
         mismatch = False
         done = False
+        # The jumps without branches on the data: a search's nodes pass and fail in no pattern a
+        # branch predictor learns, and these loops vectorize. Choice values and tracked
+        # vigilances are >= 0, so their IEEE bit patterns, read as int64, order as they do:
+        # a maximum over the bit patterns is the maximum value, exactly.
         for _ in range(_MAX_JUMPS):
             # The best-scoring untried node that could still resonate (first index on ties).
-            target = -1
-            best = -np.inf
+            best_bits = -1
             for j in range(n):
-                if untried[j]:
-                    could = passes[j] and state_match[j] >= vigilance
-                    if allow_perfect_mismatch and state_match[j] >= 1.0:
-                        could = True
-                    if could and choice[j] > best:
-                        best = choice[j]
-                        target = j
-            if target < 0:
+                could = passes[j] & (state_match[j] >= vigilance)
+                could = could | (allow_perfect_mismatch & (state_match[j] >= 1.0))
+                candidate[j] = untried[j] & could
+                best_bits = max(best_bits, choice_bits[j] if candidate[j] else -1)
+            raised = -1
+            if best_bits < 0:
                 for j in range(n):
-                    if untried[j]:
-                        tracked = min(state_match[j] + step, 1.0)
-                        if tracked > vigilance:
-                            vigilance = tracked
+                    raised = max(raised, tracked_bits[j] if untried[j] else -1)
+                if raised >= 0:
+                    raised_value[0] = raised
+                    vigilance = max(vigilance, raised_float[0])
                 done = True
                 break
+            target = 0
+            while not (candidate[target] and choice_bits[target] == best_bits):
+                target += 1
             # Every node in front of it fails and raises the state vigilance.
             for j in range(n):
-                if untried[j] and (choice[j] > best or (choice[j] == best and j < target)):
-                    tracked = min(state_match[j] + step, 1.0)
-                    if tracked > vigilance:
-                        vigilance = tracked
-                    untried[j] = False
+                ahead = (choice_bits[j] > best_bits) | (
+                    (choice_bits[j] == best_bits) & (j < target)
+                )
+                front = untried[j] & ahead
+                raised = max(raised, tracked_bits[j] if front else -1)
+                untried[j] = untried[j] & (not front)
+            if raised >= 0:
+                raised_value[0] = raised
+                vigilance = max(vigilance, raised_float[0])
             resonant = passes[target] and state_match[target] >= vigilance
             if resonant or (allow_perfect_mismatch and state_match[target] >= 1.0):
                 node = target
                 mismatch = not resonant
                 done = True
                 break
-            tracked = min(state_match[target] + step, 1.0)
-            if tracked > vigilance:
-                vigilance = tracked
+            vigilance = max(vigilance, tracked[target])
             untried[target] = False
         if not done:
             # Many failed jumps: walk the rest in descending choice (stable on ties).
@@ -216,9 +230,7 @@ def _search_rows(
                     node = j
                     mismatch = not resonant
                     break
-                tracked = min(state_match[j] + step, 1.0)
-                if tracked > vigilance:
-                    vigilance = tracked
+                vigilance = max(vigilance, tracked[j])
         nodes[b] = node
         vigilance_out[b] = vigilance
         mismatch_out[b] = mismatch
