@@ -876,29 +876,38 @@ class FusionART:
 
     def prunable_nodes(self) -> np.ndarray:
         """Indices of the nodes the pruning rule names: c < c^rec and σ ≥ σ^old."""
+        return np.flatnonzero(self._prunable())
+
+    def _prunable(self) -> np.ndarray:
         n = self._n
-        return np.flatnonzero(
-            prunable(
-                self._confidence[:n],
-                self._age[:n],
-                self.pruning_confidence_threshold,
-                self.pruning_age_threshold,
-            )
+        return prunable(
+            self._confidence[:n],
+            self._age[:n],
+            self.pruning_confidence_threshold,
+            self.pruning_age_threshold,
         )
 
     def prune(self) -> np.ndarray:
         """Remove the prunable nodes, keeping the others in order; return the removed indices."""
-        removed = self.prunable_nodes()
+        doomed = self._prunable()
+        removed = np.flatnonzero(doomed)
         if removed.size:
-            self._keep(np.setdiff1d(np.arange(self._n), removed, assume_unique=True))
+            # A mask, not np.setdiff1d (which sorts through np.isin): a tenth of the time.
+            self._keep(np.flatnonzero(~doomed), first=int(removed[0]))
         return removed
 
-    def _keep(self, kept: np.ndarray) -> None:
+    def _keep(self, kept: np.ndarray, first: int = 0) -> None:
+        """Keep the nodes ``kept`` (ascending), in order; the nodes before ``first`` all stay.
+
+        Those stay where they are, so only the columns from ``first`` on move: a pruning run
+        removes a few nodes a trial, and moving all N columns cost more than the trial's steps.
+        """
         m = kept.size
-        self._weights[:, :m] = self._weights[:, kept]
-        self._weight_norms[:, :m] = self._weight_norms[:, kept]
-        self._confidence[:m] = self._confidence[kept]
-        self._age[:m] = self._age[kept]
+        moved = kept[first:]
+        self._weights[:, first:m] = self._weights[:, moved]
+        self._weight_norms[:, first:m] = self._weight_norms[:, moved]
+        self._confidence[first:m] = self._confidence[moved]
+        self._age[first:m] = self._age[moved]
         self._n = m
         self._views.clear()
         self.revision += 1
