@@ -182,8 +182,8 @@ class FusionART:
             )
         self.learning_rule = learning_rule
         self.match_tracking_step = float(match_tracking_step)
-        # ψ in [0, 1]: the compiled search orders the tracked vigilances min(m + ψ, 1) by their
-        # bits, which holds for values >= 0 only, and a ψ above 1 would track past ρ = 1.
+        # ψ in [0, 1], as FalconConfig requires: the compiled search orders the tracked
+        # vigilances min(m + ψ, 1) by their bit patterns, which holds for values >= 0 only.
         if not 0.0 <= self.match_tracking_step <= 1.0:
             raise ValueError(f"match_tracking_step must lie in [0, 1], got {match_tracking_step!r}")
         self.overwrite_on_perfect_mismatch = bool(overwrite_on_perfect_mismatch)

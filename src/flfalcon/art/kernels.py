@@ -180,9 +180,11 @@ def _search_rows(
         mismatch = False
         done = False
         # The jumps without branches on the data: a search's nodes pass and fail in no pattern a
-        # branch predictor learns, and these loops vectorize. Choice values and tracked
-        # vigilances are >= 0, so their IEEE bit patterns, read as int64, order as they do:
-        # a maximum over the bit patterns is the maximum value, exactly.
+        # branch predictor learns, so each loop selects instead of branching (a 5-row Q lookup
+        # on real states in turn took half the time; benchmarks/bench_search_rows.py). Choice
+        # values and tracked vigilances are >= 0 and never -0.0 (each is 0.0 + non-negative
+        # terms), so their IEEE bit patterns, read as int64, order as the values do, equal
+        # exactly where the values are equal, and a maximum over them is the maximum value.
         for _ in range(_MAX_JUMPS):
             # The best-scoring untried node that could still resonate (first index on ties).
             best_bits = -1
