@@ -38,3 +38,30 @@ def print_end(began: float) -> None:
     if load:
         print(f"\nload average at end {load}")
     print(f"total run time {time.perf_counter() - began:.0f} s")
+
+
+def time_steps(agent) -> list[float]:
+    """Time every step of ``agent`` from now on: act + observe seconds, one entry a step.
+
+    The agent's ``act`` and ``observe`` are wrapped on the instance only (its class is left
+    alone), so ``run_trial`` and ``learn`` call the timed ones. A step's entry is appended when
+    its ``observe`` returns, with the time of the ``act`` calls since the previous one.
+    """
+    steps: list[float] = []
+    spent = [0.0]
+    act, observe = type(agent).act, type(agent).observe
+
+    def timed_act(obs, info=None):
+        start = time.perf_counter()
+        action = act(agent, obs, info)
+        spent[0] += time.perf_counter() - start
+        return action
+
+    def timed_observe(*args):
+        start = time.perf_counter()
+        observe(agent, *args)
+        steps.append(spent[0] + time.perf_counter() - start)
+        spent[0] = 0.0
+
+    agent.act, agent.observe = timed_act, timed_observe
+    return steps

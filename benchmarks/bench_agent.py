@@ -148,7 +148,7 @@ import gymnasium as gym
 import numpy as np
 
 import flfalcon
-from _common import fmt_us, load_average, parse_sizes, print_end
+from _common import fmt_us, load_average, parse_sizes, print_end, time_steps
 from flfalcon.art import UNCOMMITTED, norm
 
 PRESET = "fl-falcon-polarizedq"
@@ -467,22 +467,7 @@ def time_in_training(kernels, trials: int, timed_trials: int, seed: int):
         if kernel == "search":
             agent._compiled = False
         agent.learn(env, trials - timed_trials, seed=seed)
-        agents[kernel], envs[kernel], times[kernel] = agent, env, []
-        spent = [0.0]
-
-        def timed_act(obs, info=None, agent=agent, spent=spent):
-            start = time.perf_counter()
-            action = type(agent).act(agent, obs, info)
-            spent[0] += time.perf_counter() - start
-            return action
-
-        def timed_observe(*args, agent=agent, spent=spent, out=times[kernel]):
-            start = time.perf_counter()
-            type(agent).observe(agent, *args)
-            out.append(spent[0] + time.perf_counter() - start)
-            spent[0] = 0.0
-
-        agent.act, agent.observe = timed_act, timed_observe  # on the instance only
+        agents[kernel], envs[kernel], times[kernel] = agent, env, time_steps(agent)
     records = {kernel: [] for kernel in kernels}
     for trial in range(timed_trials):
         for kernel in kernels:

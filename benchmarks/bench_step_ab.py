@@ -21,38 +21,22 @@ from __future__ import annotations
 import argparse
 import gc
 import statistics
-import time
 
 import gymnasium as gym
 
 import flfalcon
+from _common import time_steps
 
 ENV_ID = "flfalcon/Minefield-v0"
 PRESET = "fl-falcon-polarizedq"
 
 
 def timed_agent(warmup: int):
-    """A trained agent whose act and observe record their seconds per step."""
+    """A trained agent, its env, and the list its timed act + observe fill, a step each."""
     env = gym.make(ENV_ID)
     agent = flfalcon.make_agent(PRESET, env, seed=1)
     agent.learn(env, warmup, seed=1)
-    steps: list[float] = []
-    spent = [0.0]
-    act, observe = type(agent).act, type(agent).observe
-
-    def timed_act(obs, info=None):
-        start = time.perf_counter()
-        action = act(agent, obs, info)
-        spent[0] += time.perf_counter() - start
-        return action
-
-    def timed_observe(*args):
-        start = time.perf_counter()
-        observe(agent, *args)
-        steps.append(spent[0] + time.perf_counter() - start)
-        spent[0] = 0.0
-
-    agent.act, agent.observe = timed_act, timed_observe  # on the instance only
+    steps = time_steps(agent)
     return agent, env, steps
 
 

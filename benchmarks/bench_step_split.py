@@ -24,6 +24,7 @@ import time
 import gymnasium as gym
 
 import flfalcon
+from _common import time_steps
 from flfalcon.agents import falcon_step
 
 KERNELS = ("observe_step", "act_step", "q_values_step", "state_overlap_into")
@@ -54,38 +55,24 @@ def main(argv: list[str] | None = None) -> int:
             return value
 
         setattr(falcon_step, name, timed_kernel)  # the agent looks them up on every call
-    in_agent = [0.0, 0]
-    act, observe = type(agent).act, type(agent).observe
-
-    def timed_act(obs, info=None):
-        start = time.perf_counter()
-        action = act(agent, obs, info)
-        in_agent[0] += time.perf_counter() - start
-        return action
-
-    def timed_observe(*a):
-        start = time.perf_counter()
-        observe(agent, *a)
-        in_agent[0] += time.perf_counter() - start
-        in_agent[1] += 1
-
-    agent.act, agent.observe = timed_act, timed_observe  # on the instance only
+    timed = time_steps(agent)
     gc.disable()
     start = time.perf_counter()
     agent.learn(env, args.timed)
     wall = time.perf_counter() - start
     gc.enable()
-    steps = in_agent[1]
+    in_agent = sum(timed)
+    steps = len(timed)
     per_step = 1e6 / steps
     print(
         f"{args.env}: {steps} steps over {args.timed} trials after {args.warmup}, "
         f"{agent.network.n_nodes} nodes at the end; µs per step, means"
     )
-    print(f"  act + observe: {in_agent[0] * per_step:.1f}")
+    print(f"  act + observe: {in_agent * per_step:.1f}")
     for name in KERNELS:
         print(f"    {name}: {spent[name] * per_step:.1f} ({calls[name]} calls)")
-    print(f"    the Python around them: {(in_agent[0] - sum(spent.values())) * per_step:.1f}")
-    rest = (wall - in_agent[0]) * per_step
+    print(f"    the Python around them: {(in_agent - sum(spent.values())) * per_step:.1f}")
+    rest = (wall - in_agent) * per_step
     print(f"  the rest of the loop (env, wrappers, run_trial): {rest:.1f}")
     return 0
 
