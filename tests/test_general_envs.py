@@ -413,6 +413,18 @@ def test_first_trial_reaching_a_return_by_hand():
     assert first_trial_reaching_return(returns[:1], 0.0, 2) is None
 
 
+def test_curves_by_steps_by_hand():
+    from flfalcon.experiments.classic import curves_by_steps
+
+    # Run 1 takes 1 step a trial, run 2 takes 2; both curves go 0 then 1. On the grid 0, 1, 2
+    # (up to the shorter run's 2 steps) run 1 reads 0, 0, 1 and run 2 reads 0, 0, 0.
+    data = [{"steps": np.array([1, 1])}, {"steps": np.array([2, 2])}]
+    grid, mean, std = curves_by_steps(data, np.array([[0.0, 1.0], [0.0, 1.0]]), points=3)
+    assert grid.tolist() == [0.0, 1.0, 2.0]
+    assert mean.tolist() == [0.0, 0.0, 0.5]
+    assert std.tolist() == [0.0, 0.0, 0.5]
+
+
 # ---------------------------------------------------------------- MiniGrid, symbolic
 
 

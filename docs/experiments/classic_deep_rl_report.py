@@ -27,7 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
-from flfalcon.experiments.classic import first_trial_reaching_return, reward_threshold
+from flfalcon.experiments.classic import (
+    curves_by_steps,
+    first_trial_reaching_return,
+    reward_threshold,
+)
 from flfalcon.experiments.config import load_experiment
 from flfalcon.experiments.storage import read_run, read_run_log, stored_runs, verify_run
 from flfalcon.experiments.summary import describe, moving_mean
@@ -143,10 +147,7 @@ def plot(experiment, threshold, curves, n_runs, path: Path) -> None:
         style = "-" if "SB3" in name else "--"
         (line,) = by_trial.plot(trials, mean, style, label=name, lw=1.4)
         by_trial.fill_between(trials, mean - std, mean + std, color=line.get_color(), alpha=0.12)
-        ends = [np.cumsum(d["steps"]) for d in data]
-        grid = np.linspace(0, min(e[-1] for e in ends), 200)
-        g = np.array([np.interp(grid, e, x) for e, x in zip(ends, c, strict=True)])
-        m, s = g.mean(axis=0), g.std(axis=0)
+        grid, m, s = curves_by_steps(data, c)
         by_step.plot(grid, m, style, color=line.get_color(), lw=1.4)
         by_step.fill_between(grid, m - s, m + s, color=line.get_color(), alpha=0.12)
     for ax in (by_trial, by_step):

@@ -192,6 +192,18 @@ def classic_markdown(experiments: list[Experiment], rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def curves_by_steps(data, curves, points: int = 200):
+    """Per-trial curves of runs against environment steps: (grid, mean, std) over the runs.
+
+    Each run's curve is placed at its own cumulative steps (``data[i]["steps"]``) and read on a
+    common grid of ``points`` steps, up to the shortest run's total.
+    """
+    ends = [np.cumsum(d["steps"]) for d in data]
+    grid = np.linspace(0, min(e[-1] for e in ends), points)
+    on_grid = np.array([np.interp(grid, e, c) for e, c in zip(ends, curves, strict=True)])
+    return grid, on_grid.mean(axis=0), on_grid.std(axis=0)
+
+
 def plot_classic(out: Path, experiment: Experiment) -> Path | None:
     """``figures/<experiment>.png``: moving mean return against trials and against steps."""
     import matplotlib
@@ -213,11 +225,7 @@ def plot_classic(out: Path, experiment: Experiment) -> Path | None:
         trials = np.arange(1, curves.shape[1] + 1)
         (line,) = by_trial.plot(trials, mean, label=system.name, lw=1.4)
         by_trial.fill_between(trials, mean - std, mean + std, color=line.get_color(), alpha=0.15)
-        # Against steps: each run's curve at its own cumulative steps, on a common step grid.
-        ends = [np.cumsum(d["steps"]) for d in data]
-        grid = np.linspace(0, min(e[-1] for e in ends), 200)
-        on_grid = np.array([np.interp(grid, e, c) for e, c in zip(ends, curves, strict=True)])
-        m, s = on_grid.mean(axis=0), on_grid.std(axis=0)
+        grid, m, s = curves_by_steps(data, curves)
         by_step.plot(grid, m, color=line.get_color(), lw=1.4)
         by_step.fill_between(grid, m - s, m + s, color=line.get_color(), alpha=0.15)
     threshold = reward_threshold(experiment)
