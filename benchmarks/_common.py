@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import argparse
 import os
+import subprocess
+import sys
+import tempfile
 import time
 
 
@@ -65,3 +68,29 @@ def time_steps(agent) -> list[float]:
 
     agent.act, agent.observe = timed_act, timed_observe
     return steps
+
+
+#: A first run's work, as a child script: every FALCON preset built on the minefield and trained
+#: for 2 trials, which compiles every kernel of the step.
+FIRST_RUN = (
+    "import gymnasium as gym, flfalcon\n"
+    "from flfalcon.agents import PRESET_TABLE\n"
+    "env = gym.make('flfalcon/Minefield-v0')\n"
+    "for name, preset in PRESET_TABLE.items():\n"
+    "    if preset.kind == 'falcon':\n"
+    "        flfalcon.make_agent(name, env, seed=1).learn(env, 2, seed=1)\n"
+)
+
+
+def cold_and_warm(code: str) -> tuple[str, str]:
+    """The output of the child script ``code`` run on an empty ``NUMBA_CACHE_DIR``, then again
+    on the cache the first run left: a first run after installation, and any later one."""
+    with tempfile.TemporaryDirectory(prefix="flfalcon-numba-cache-") as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        cold, warm = (
+            subprocess.run(
+                [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+            ).stdout
+            for _ in range(2)
+        )
+    return cold, warm

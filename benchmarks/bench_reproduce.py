@@ -67,7 +67,7 @@ from pathlib import Path
 import numpy as np
 
 import flfalcon
-from _common import load_average, print_end
+from _common import FIRST_RUN, cold_and_warm, load_average, print_end
 from flfalcon.agents import PRESET_TABLE, falcon_step
 from flfalcon.experiments import experiment_file, load_experiment, run_seeds
 from flfalcon.experiments.backends import Task, default_workers, run_task
@@ -142,24 +142,15 @@ def cold_start() -> dict[str, tuple[float, float]]:
     code = (
         "import resource, time\n"
         "start = time.perf_counter()\n"
-        "import gymnasium as gym, flfalcon\n"
-        "from flfalcon.agents import PRESET_TABLE\n"
-        "env = gym.make('flfalcon/Minefield-v0')\n"
-        "for name, preset in PRESET_TABLE.items():\n"
-        "    if preset.kind == 'falcon':\n"
-        "        flfalcon.make_agent(name, env, seed=1).learn(env, 2, seed=1)\n"
-        "usage = resource.getrusage(resource.RUSAGE_SELF)\n"
+        + FIRST_RUN
+        + "usage = resource.getrusage(resource.RUSAGE_SELF)\n"
         "print(time.perf_counter() - start, usage.ru_utime + usage.ru_stime)\n"
     )
     out = {}
-    with tempfile.TemporaryDirectory(prefix="flfalcon-numba-cache-") as cache:
-        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-        for name in ("cold (empty NUMBA_CACHE_DIR)", "warm (the cache it left)"):
-            completed = subprocess.run(
-                [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
-            )
-            wall, cpu = (float(v) for v in completed.stdout.split())
-            out[name] = (wall, cpu)
+    names = ("cold (empty NUMBA_CACHE_DIR)", "warm (the cache it left)")
+    for name, stdout in zip(names, cold_and_warm(code), strict=True):
+        wall, cpu = (float(v) for v in stdout.split())
+        out[name] = (wall, cpu)
     return out
 
 
