@@ -211,6 +211,29 @@ def test_act_takes_the_direct_code_access_observe_ran_and_only_while_it_holds(mo
     assert len(calls) == 2
 
 
+def test_an_array_written_in_place_is_looked_up_afresh():
+    """The step reuses the entry of the array it last looked up, only while its bytes hold."""
+    env = gym.make("flfalcon/Minefield-v0")
+    agent = make_agent("fl-falcon-polarizedq", env, seed=5)
+    reference = make_agent("fl-falcon-polarizedq", env, seed=5, search_kernel="numpy")
+    for a in (agent, reference):
+        a.learn(env, 40, seed=6)
+        a._epsilon = 0.0
+    first, _ = env.reset(seed=7)
+    second, _ = env.reset(seed=8)
+    assert first.tobytes() != second.tobytes()
+    buffer = first.copy()
+    for a in (agent, reference):  # an env that writes each observation into one array
+        buffer[:] = first
+        a.act(buffer)
+        buffer[:] = second
+        a.observe(buffer, 0, 0.5, second.copy(), False, False, {})
+    assert agent.network.get_state().keys() == reference.network.get_state().keys()
+    for name, array in agent.network.get_state().items():
+        assert array.tobytes() == reference.network.get_state()[name].tobytes(), name
+    np.testing.assert_array_equal(agent._buffered_state(buffer)[0], agent.encoder.encode(second))
+
+
 # ---------------------------------------------------------------- the rules, compiled
 
 

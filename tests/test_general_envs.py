@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import warnings
 
 import gymnasium as gym
@@ -18,7 +19,7 @@ from flfalcon.agents.encoding import ObservationEncoder
 from flfalcon.agents.falcon import FalconAgent
 from flfalcon.agents.presets import GENERIC_DEFAULTS, GENERIC_Q_LEARNING_DEFAULTS, generic_defaults
 from flfalcon.agents.rewards import RewardScaler, find_reward_range
-from flfalcon.art import FusionART
+from flfalcon.art import FusionART, kernels
 from flfalcon.rules import (
     mapped_q_update,
     reward_map,
@@ -189,6 +190,40 @@ def test_bounded_box_is_scaled_and_complement_coded():
     np.testing.assert_allclose(encoder.encode(np.array([0.25, 1.0])), [0.25, 0.75, 0.75, 0.25])
     with pytest.raises(ValueError, match=r"outside the space's bounds \[-2.0, 2.0\]"):
         encoder.encode(np.array([0.0, 3.0]))
+
+
+_BOX_VALUES = st.floats(-4.0, 4.0, allow_nan=False, width=32) | st.sampled_from(
+    [-4.0, 4.0, 0.0, np.nextafter(np.float32(4.0), np.float32(0.0))]
+)
+
+
+@pytest.mark.skipif(not kernels.AVAILABLE, reason="numba is not installed")
+@settings(max_examples=300, deadline=None)
+@given(
+    values=st.lists(_BOX_VALUES, min_size=6, max_size=6),
+    dtype=st.sampled_from([np.float32, np.float64]),
+    shape=st.sampled_from([(6,), (2, 3)]),
+    bad=st.sampled_from([None, np.nan, 5.0, -4.5]),
+)
+def test_the_compiled_box_encoding_is_the_numpy_one_bit_for_bit(values, dtype, shape, bad):
+    # Bounds with an exact and an inexact span, and a one-hot group after continuous parts.
+    low = np.array([-4.0, 0.0, -1.0, -3.0, -4.0, -4.0]).reshape(shape)
+    high = np.array([4.0, 3.0, 4.0, 0.1, 4.0, 4.0]).reshape(shape)
+    space = gym.spaces.Box(low.astype(dtype), high.astype(dtype), dtype=dtype)
+    groups = ((4, 6),)
+    compiled = ObservationEncoder(space, groups)
+    reference = ObservationEncoder(space, groups, compiled=False)
+    assert compiled._compiled and not reference._compiled
+    obs = np.clip(np.array(values, dtype=dtype).reshape(shape), low, high).astype(dtype)
+    if bad is not None:
+        obs.flat[2] = bad
+        with pytest.raises(ValueError) as expected:
+            reference.encode(obs)
+        with pytest.raises(ValueError, match=re.escape(str(expected.value))):
+            compiled.encode(obs)
+        return
+    state, want = compiled.encode(obs), reference.encode(obs)
+    assert state.dtype == want.dtype and state.tobytes() == want.tobytes()
 
 
 def test_unbounded_box_uses_running_bounds_then_clips_with_a_warning():

@@ -38,6 +38,8 @@ from collections.abc import Sequence
 import gymnasium as gym
 import numpy as np
 
+from flfalcon.art import kernels
+
 __all__ = ["HUGE_BOUND", "ObservationEncoder", "observation_key"]
 
 #: A Box bound beyond this magnitude is treated as unbounded [choice]: scaling by a span of
@@ -63,6 +65,36 @@ def observation_key(obs) -> tuple | None:
     if array.dtype.kind not in "biuf":
         return None
     return (array.dtype.str, array.shape, array.tobytes())
+
+
+def _scale_box_into(values, low, high, span, order, n_continuous, state) -> bool:
+    """:meth:`ObservationEncoder.encode` of a bounded Box, in one compiled pass.
+
+    Fills ``state`` with ``(c, 1 - c, h)`` from the flat ``values`` and returns True; returns
+    False, leaving ``state`` unfinished, when a value is outside its bounds or NaN, so that the
+    numpy path can raise with its message. Each value is widened to float64 as ``astype(float)``
+    widens it and goes through the same two operations, ``(v - low) / span`` then ``1 - c``, so
+    the state is bit for bit the numpy path's (``tests/test_general_envs.py`` holds it there).
+    """
+    for i in range(values.size):
+        value = float(values[i])
+        if not (value >= low[i] and value <= high[i]):  # NaN fails both
+            return False
+    for k in range(order.size):
+        i = order[k]
+        scaled = (float(values[i]) - low[i]) / span[i]
+        if k < n_continuous:
+            state[k] = scaled
+            state[n_continuous + k] = 1.0 - scaled
+        else:  # a one-hot component, after the continuous ones and their complements
+            state[n_continuous + k] = scaled
+    return True
+
+
+# Encoding a new observation was about six numpy calls, 5 µs for Pursuit-Evasion's 34 values,
+# met on most of its steps (docs/performance.md).
+scale_box_into = kernels.compile_kernel(_scale_box_into) if kernels.AVAILABLE else None
+_NATIVE_FLOATS = (np.dtype(np.float32), np.dtype(np.float64))  # what numba reads as they are
 
 
 class _Layout:
@@ -236,6 +268,8 @@ class ObservationEncoder:
     bounds : ``(low, high)`` to scale a ``Box`` by instead of its own bounds (required sense for
         unbounded components; used for all of them when given).
     running_bounds_steps : encodings over which the running bounds of unbounded components grow.
+    compiled : encode a float Box observation with the compiled :func:`scale_box_into` where
+        numba is there (the same bits as the numpy path, which is kept as the reference).
     """
 
     def __init__(
@@ -245,6 +279,7 @@ class ObservationEncoder:
         labels: Sequence[str] | None = None,
         bounds=None,
         running_bounds_steps: int = RUNNING_BOUNDS_STEPS,
+        compiled: bool = True,
     ) -> None:
         self.space = observation_space
         layout = _Layout()
@@ -278,6 +313,10 @@ class ObservationEncoder:
         self.one_hot = np.flatnonzero(one_hot)
         self.size = 2 * self.continuous.size + self.one_hot.size
         self._order = np.concatenate((self.continuous, self.one_hot))
+        # Running bounds move and clip, so only a Box with fixed bounds takes the compiled pass.
+        self._compiled = (
+            compiled and scale_box_into is not None and self.kind == "box" and not self.running.size
+        )
 
     @classmethod
     def for_env(cls, env: gym.Env, **kwargs) -> ObservationEncoder:
@@ -317,6 +356,17 @@ class ObservationEncoder:
 
     def encode(self, obs) -> np.ndarray:
         """The state vector of one observation; a bad observation raises ``ValueError``."""
+        if (
+            self._compiled
+            and type(obs) is np.ndarray
+            and obs.dtype in _NATIVE_FLOATS  # other dtypes, and any bad input, take numpy's path
+            and obs.shape == self.shape
+        ):
+            state = np.empty(self.size)
+            flat = obs if obs.ndim == 1 else obs.ravel()
+            n = self.continuous.size
+            if scale_box_into(flat, self.low, self.high, self.span, self._order, n, state):
+                return state
         values = self._read(obs)
         if self.running.size:
             values = self._running_bounds(values)

@@ -120,6 +120,7 @@ class FalconAgent(Agent):
             labels=observation_labels,
             bounds=c.observation_bounds,
             running_bounds_steps=c.running_bounds_steps,
+            compiled=c.search_kernel != "numpy",
         )
         self.observation_labels = observation_labels
         self.network = FusionART(
@@ -142,7 +143,8 @@ class FalconAgent(Agent):
         self._reward_vigilance = float(
             c.initial_reward_vigilance if self._adaptive else c.learn_reward_vigilance
         )
-        self.qpolar = QPolarState(c.initial_good_q, c.initial_bad_q)
+        # QPolar's Q_g and Q_b, as floats: the compiled step returns them every step.
+        self._good_q, self._bad_q = float(c.initial_good_q), float(c.initial_bad_q)
         self._previous_reward: float | None = None
         self._dca_fields = _ALL_FIELDS if c.dca_choice_fields == "all" else _STATE_ONLY
         self._q_lookup_vigilances = c.q_lookup_vigilances()
@@ -165,6 +167,10 @@ class FalconAgent(Agent):
             # Observation key -> the state's entry (see _buffered_state: its overlap buffer
             # and what was read from it); the two most recently used states.
             self._buffers: dict = {}
+            # The array the last lookup was for, its key and its entry: act(s) follows the
+            # observe that looked s up as its s', and observe(s) follows act(s), each with the
+            # very same array, so two of a step's three lookups need no key of their own.
+            self._recent_state: tuple = (None, None, None)
             self._all_valid = np.ones(self.n_actions, dtype=bool)
             # observe runs the next act's Direct Code Access on s' where act would run it:
             # with DCA action selection. Performing uses the adapted ρ^3 (NaN) or a fixed one.
@@ -195,6 +201,15 @@ class FalconAgent(Agent):
     @property
     def epsilon(self) -> float:
         return self._epsilon
+
+    @property
+    def qpolar(self) -> QPolarState:
+        """QPolar's running values Q_g and Q_b, eq. (4)."""
+        return QPolarState(self._good_q, self._bad_q)
+
+    @qpolar.setter
+    def qpolar(self, state: QPolarState) -> None:
+        self._good_q, self._bad_q = float(state.good), float(state.bad)
 
     @property
     def reward_vigilance(self) -> float:
@@ -259,6 +274,28 @@ class FalconAgent(Agent):
         stored; with ``compute`` a stale buffer is computed afresh, otherwise the caller (the
         compiled step) does it. Q(s, ·) is kept by :meth:`_buffered_q_values`.
         """
+        net = self.network
+        recent, key, entry = self._recent_state
+        # The same array, and the same bytes in it (an env may write into the array it returned).
+        if not (
+            obs is recent
+            and obs.tobytes() == key[2]
+            and obs.shape == key[1]
+            and obs.dtype.str == key[0]
+        ):
+            entry = self._lookup_buffered_state(obs)
+        if entry[3] != net.revision:
+            if entry[2].size < net.capacity:
+                entry[2] = np.empty(net.capacity)
+            if compute:
+                falcon_step.state_overlap_into(
+                    net.node_arrays()[0], net.n_nodes, 0, self.encoder.size, entry[0], entry[2]
+                )
+                entry[3] = net.revision
+        return entry
+
+    def _lookup_buffered_state(self, obs) -> list:
+        """:meth:`_buffered_state`'s entry for ``obs``, found by its key or made afresh."""
         key = observation_key(obs)
         buffers = self._buffers
         entry = buffers.pop(key, None) if key is not None else None
@@ -272,14 +309,9 @@ class FalconAgent(Agent):
             entry = [*self._encode(obs, key), buffer, -1, None, None, None]
         if key is not None:
             buffers[key] = entry  # the most recently used last
-        if entry[3] != net.revision:
-            if entry[2].size < net.capacity:
-                entry[2] = np.empty(net.capacity)
-            if compute:
-                falcon_step.state_overlap_into(
-                    net.node_arrays()[0], net.n_nodes, 0, self.encoder.size, entry[0], entry[2]
-                )
-                entry[3] = net.revision
+        # Only an array can be checked in place (its key says it is a numeric one).
+        usable = key is not None and type(obs) is np.ndarray
+        self._recent_state = (obs, key, entry) if usable else (None, None, None)
         return entry
 
     def _buffered_q_values(self, entry: list) -> np.ndarray:
@@ -451,7 +483,9 @@ class FalconAgent(Agent):
         its result is taken instead of a search: the same search on the same arrays.
         """
         net = self.network
-        vigilance = self.perform_reward_vigilance
+        vigilance = self._dca_perform_vigilance  # NaN: the adapted ρ^3, as observe_step reads it
+        if vigilance != vigilance:
+            vigilance = self._reward_vigilance
         done = entry[6]
         if done is not None and done[0] == net.revision and done[1] == vigilance:
             return done[2], done[3], done[4]
@@ -686,8 +720,8 @@ class FalconAgent(Agent):
             terminated,
             certainty_value,
             known_q,
-            self.qpolar.good,
-            self.qpolar.bad,
+            self._good_q,
+            self._bad_q,
             self._reward_vigilance,
             self._dca_next,
             self._dca_perform_vigilance,
@@ -701,8 +735,7 @@ class FalconAgent(Agent):
                 if vigilance != vigilance:
                     vigilance = reward_vigilance
                 following[6] = (revision, vigilance, *next_dca)
-        if c.q_estimate == "qpolar":
-            self.qpolar = QPolarState(good, bad)
+        self._good_q, self._bad_q = good, bad  # unchanged unless QPolar is in force
         self._reward_vigilance = reward_vigilance
         self._previous_reward = None if (terminated or truncated) else reward
 
