@@ -32,7 +32,9 @@ What is measured
   the workers run in parallel at the speed one process has now; on a busy machine it is a lower
   bound. ``--full`` also runs ``flfalcon reproduce NAME --out TMP --force --no-progress`` in a
   subprocess, as a fresh install would (an empty ``NUMBA_CACHE_DIR``: every worker compiles),
-  times its wall clock, and checks its ``summary.csv`` against ``docs/figures/NAME_summary.csv``.
+  then once more on the cache that left, as every later run goes; it times both wall clocks and
+  checks both ``summary.csv`` against ``docs/figures/NAME_summary.csv``. The verdict reads the
+  cold run (the minefield's target says "from a fresh install"; pursuit is held to the same).
 * ``--manifest PATH`` reads the per-run seconds a finished reproduction recorded (in the
   ``runs.jsonl`` beside its ``manifest.json``, or in an older manifest itself) and prints them
   beside the measured ones.
@@ -175,40 +177,50 @@ def manifest_seconds(path: Path) -> dict[str, list[float]]:
     return found
 
 
-def run_full(experiment: str, workers: int) -> tuple[float, int, str]:
-    """Time `flfalcon reproduce EXPERIMENT` as a fresh install runs it, into a temporary directory.
+def run_full(experiment: str, workers: int) -> tuple[float, float, int, str]:
+    """Time `flfalcon reproduce EXPERIMENT` as a fresh install runs it, then as any later run does.
 
     "Fresh" means an empty ``NUMBA_CACHE_DIR``, so every worker compiles the kernels as a first
-    run after installation does. Returns the wall seconds, the exit status, and whether the
-    summary is byte-identical to the committed reference (``docs/figures/NAME_summary.csv``).
+    run after installation does; the second run, into another temporary directory, has the cache
+    the first one left. Returns the two wall times, the worst exit status, and whether both
+    summaries are byte-identical to the committed reference (``docs/figures/NAME_summary.csv``).
     """
     command = shutil.which("flfalcon", path=str(Path(sys.executable).parent)) or shutil.which(
         "flfalcon"
     )
     if command is None:
         raise SystemExit("--full needs the flfalcon command (pip install -e .)")
-    out = Path(tempfile.mkdtemp(prefix="flfalcon-reproduce-"))
     cache = Path(tempfile.mkdtemp(prefix="flfalcon-numba-cache-"))
-    argv = [command, "reproduce", experiment, "--out", str(out), "--force", "--no-progress"]
-    argv += ["--workers", str(workers)]
-    print(f"running: NUMBA_CACHE_DIR={cache} (empty) {' '.join(argv)}", flush=True)
     env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
     reference = REPOSITORY / "docs" / "figures" / f"{experiment}_summary.csv"
+    seconds, codes, comparisons = [], [], []
     try:
-        start = time.perf_counter()
-        completed = subprocess.run(argv, stdout=subprocess.DEVNULL, env=env, check=False)
-        seconds = time.perf_counter() - start
-        summary = out / "summary.csv"
-        if not summary.is_file() or not reference.is_file():
-            identical = "not compared (a summary is missing)"
-        elif summary.read_bytes() == reference.read_bytes():
-            identical = f"byte-identical to {reference.relative_to(REPOSITORY)}"
-        else:
-            identical = f"DIFFERS from {reference.relative_to(REPOSITORY)}"
+        for state in ("empty", "warm"):
+            out = Path(tempfile.mkdtemp(prefix="flfalcon-reproduce-"))
+            argv = [command, "reproduce", experiment, "--out", str(out), "--force", "--no-progress"]
+            argv += ["--workers", str(workers)]
+            print(f"running: NUMBA_CACHE_DIR={cache} ({state}) {' '.join(argv)}", flush=True)
+            try:
+                start = time.perf_counter()
+                completed = subprocess.run(argv, stdout=subprocess.DEVNULL, env=env, check=False)
+                seconds.append(time.perf_counter() - start)
+                codes.append(completed.returncode)
+                summary = out / "summary.csv"
+                if not summary.is_file() or not reference.is_file():
+                    comparisons.append("not compared (a summary is missing)")
+                elif summary.read_bytes() == reference.read_bytes():
+                    comparisons.append("byte-identical")
+                else:
+                    comparisons.append("DIFFERS")
+            finally:
+                shutil.rmtree(out, ignore_errors=True)
     finally:
-        shutil.rmtree(out, ignore_errors=True)
         shutil.rmtree(cache, ignore_errors=True)
-    return seconds, completed.returncode, identical
+    identical = (
+        f"cold run {comparisons[0]}, warm run {comparisons[1]} "
+        f"(against {reference.relative_to(REPOSITORY)})"
+    )
+    return seconds[0], seconds[1], max(codes, key=abs), identical
 
 
 def fmt_minutes(seconds: float) -> str:
@@ -381,15 +393,16 @@ def main(argv: list[str] | None = None) -> int:
             )
         full = None
         if args.full:
-            full, code, identical = run_full(name, args.workers)
+            full, warm, code, identical = run_full(name, args.workers)
             status = "" if code == 0 else f" (exit status {code})"
             print(f"  MEASURED now (--full, cold numba cache): {fmt_minutes(full)} wall{status}")
+            print(f"  MEASURED now (--full, again on the cache it left): {fmt_minutes(warm)} wall")
             print(f"  summary.csv: {identical}")
         print()
         if complete:
             start_figure, floor, goal = TARGETS[name]
             value = full if full is not None else estimates["compiled"]
-            kind = "measured" if full is not None else "estimated"
+            kind = f"measured cold ({warm:.0f} s warm)" if full is not None else "estimated"
             verdict = "GOAL" if value <= goal else "FLOOR" if value <= floor else "MISSED"
             verdicts.append(
                 f"| `flfalcon reproduce {name}` | about {start_figure:.0f} s (issue); search "

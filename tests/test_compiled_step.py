@@ -234,6 +234,15 @@ def test_an_array_written_in_place_is_looked_up_afresh():
     np.testing.assert_array_equal(agent._buffered_state(buffer)[0], agent.encoder.encode(second))
 
 
+@pytest.mark.parametrize("bad", [None, "obs", [0.5] * 3])
+def test_the_first_lookup_of_a_bad_observation_names_it(bad):
+    """No array was looked up yet: a bad first observation gets the encoder's error."""
+    agent = make_agent("fl-falcon-polarizedq", gym.make("flfalcon/Minefield-v0"), seed=5)
+    assert agent._compiled
+    with pytest.raises(ValueError, match="observation"):
+        agent.act(bad)
+
+
 # ---------------------------------------------------------------- the rules, compiled
 
 

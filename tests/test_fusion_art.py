@@ -364,6 +364,35 @@ def test_pruning_matches_the_rule_for_random_histories(history):
     np.testing.assert_array_equal(net.age, age[kept])
 
 
+@pytest.mark.skipif(not kernels.AVAILABLE, reason="numba is not installed")
+@settings(max_examples=80, deadline=None)
+@given(
+    n=st.integers(1, 70),
+    seed=st.integers(0, 2**32 - 1),
+    doomed_share=st.sampled_from([0.0, 0.05, 0.3, 0.9, 1.0]),
+)
+def test_compiled_pruning_moves_the_nodes_as_numpy_does(n, seed, doomed_share):
+    """kernels.keep_nodes, which compacts the node arrays in place, against the numpy path."""
+    rng = np.random.default_rng(seed)
+    rows = rng.random((n, 6))
+    nets = {kernel: network([[r[:2], r[2:4], r[4:]] for r in rows], kernel=kernel)
+            for kernel in ("numpy", "numba")}  # fmt: skip
+    doomed = rng.random(n) < doomed_share
+    for net in nets.values():
+        for j in np.flatnonzero(~doomed):  # reinforced nodes stay above c^rec = 0.65
+            net.reinforce(int(j))
+        for _ in range(50):
+            net.decay_and_age()
+        net.reinforce(0)  # capacity and order as training leaves them; node 0 may still go
+    removed = {kernel: net.prune() for kernel, net in nets.items()}
+    np.testing.assert_array_equal(removed["numba"], removed["numpy"])
+    kept = [j for j in range(n) if j not in set(removed["numpy"].tolist())]
+    np.testing.assert_array_equal(nets["numba"].templates(), rows[kept])
+    numba_state, numpy_state = nets["numba"].get_state(), nets["numpy"].get_state()
+    for name, array in numpy_state.items():
+        assert numba_state[name].tobytes() == array.tobytes(), name
+
+
 def test_state_round_trip():
     rng = np.random.default_rng(2)
     net = network([[r[:2], r[2:4], r[4:]] for r in rng.random((5, 6))])

@@ -60,6 +60,8 @@ _ALL_FIELDS = np.array([STATE, ACTION, REWARD])
 _STATE_ONLY = np.array([STATE])
 # How many encoded observations an agent keeps (about 1 MB for the minefield's 18 values).
 _ENCODED_STATES = 8192
+# No array was looked up last: a sentinel no observation (None included) is.
+_NO_RECENT_STATE = (object(), None, None)
 
 
 @dataclass(frozen=True)
@@ -170,7 +172,7 @@ class FalconAgent(Agent):
             # The array the last lookup was for, its key and its entry: act(s) follows the
             # observe that looked s up as its s', and observe(s) follows act(s), each with the
             # very same array, so two of a step's three lookups need no key of their own.
-            self._recent_state: tuple = (None, None, None)
+            self._recent_state: tuple = _NO_RECENT_STATE
             self._all_valid = np.ones(self.n_actions, dtype=bool)
             # observe runs the next act's Direct Code Access on s' where act would run it:
             # with DCA action selection. Performing uses the adapted ρ^3 (NaN) or a fixed one.
@@ -311,7 +313,7 @@ class FalconAgent(Agent):
             buffers[key] = entry  # the most recently used last
         # Only an array can be checked in place (its key says it is a numeric one).
         usable = key is not None and type(obs) is np.ndarray
-        self._recent_state = (obs, key, entry) if usable else (None, None, None)
+        self._recent_state = (obs, key, entry) if usable else _NO_RECENT_STATE
         return entry
 
     def _buffered_q_values(self, entry: list) -> np.ndarray:

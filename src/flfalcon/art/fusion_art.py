@@ -904,10 +904,15 @@ class FusionART:
         """
         m = kept.size
         moved = kept[first:]
-        self._weights[:, first:m] = self._weights[:, moved]
-        self._weight_norms[:, first:m] = self._weight_norms[:, moved]
-        self._confidence[first:m] = self._confidence[moved]
-        self._age[first:m] = self._age[moved]
+        if self._kernel is not None:
+            kernels.keep_nodes(
+                self._weights, self._weight_norms, self._confidence, self._age, moved, first
+            )
+        else:
+            self._weights[:, first:m] = self._weights[:, moved]
+            self._weight_norms[:, first:m] = self._weight_norms[:, moved]
+            self._confidence[first:m] = self._confidence[moved]
+            self._age[first:m] = self._age[moved]
         self._n = m
         self._views.clear()
         self.revision += 1

@@ -318,6 +318,25 @@ def _node_field_overlap(weights, start, stop, node, x):
     return total
 
 
+def _keep_nodes(weights, weight_norms, confidence, age, moved, first):
+    """Move node ``moved[i]`` to column ``first + i`` of every node array, in place.
+
+    ``moved`` ascends and ``moved[i] >= first + i``, so each column is read before it is
+    overwritten. What ``FusionART._keep`` does with numpy's fancy indexing, which copies every
+    moved column twice (a gather, then the store), in one pass.
+    """
+    for row in range(weights.shape[0]):
+        for i in range(moved.size):
+            weights[row, first + i] = weights[row, moved[i]]
+    for row in range(weight_norms.shape[0]):
+        for i in range(moved.size):
+            weight_norms[row, first + i] = weight_norms[row, moved[i]]
+    for i in range(moved.size):
+        confidence[first + i] = confidence[moved[i]]
+        age[first + i] = age[moved[i]]
+
+
 search_rows = compile_kernel(_search_rows) if AVAILABLE else None
+keep_nodes = compile_kernel(_keep_nodes) if AVAILABLE else None
 node_field_overlap = compile_kernel(_node_field_overlap) if AVAILABLE else None
 field_overlap = compile_kernel(_field_overlap) if AVAILABLE else None
