@@ -69,7 +69,7 @@ from flfalcon.experiments.storage import (
     verify_run,
     write_manifest,
 )
-from flfalcon.experiments.summary import write_summary
+from flfalcon.experiments.summary import load_runs, write_summary
 
 __all__ = [
     "BACKENDS",
@@ -696,8 +696,9 @@ def _run_locked(
                 bar.close()
 
     set_status("complete")
-    report.summary = write_summary(out, experiment)
-    report.figures = plot_figures(out, experiment)
+    runs = load_runs(out, experiment)  # read once for both (every run's CSV)
+    report.summary = write_summary(out, experiment, runs)
+    report.figures = plot_figures(out, experiment, runs)
     report.seconds = time.perf_counter() - started
     return report
 
