@@ -226,6 +226,16 @@ def test_the_compiled_box_encoding_is_the_numpy_one_bit_for_bit(values, dtype, s
     assert state.dtype == want.dtype and state.tobytes() == want.tobytes()
 
 
+@pytest.mark.parametrize("dtype", [">f4", ">f8", np.float16, np.int64])
+def test_box_observations_numba_cannot_read_take_the_numpy_path(dtype):
+    space = gym.spaces.Box(0.0, 4.0, shape=(3,), dtype=np.float64)
+    compiled = ObservationEncoder(space)
+    obs = np.array([0.0, 1.0, 4.0]).astype(dtype)
+    want = ObservationEncoder(space, compiled=False).encode(obs)
+    assert compiled.encode(obs).tobytes() == want.tobytes()
+    np.testing.assert_array_equal(want, [0.0, 0.25, 1.0, 1.0, 0.75, 0.0])
+
+
 def test_unbounded_box_uses_running_bounds_then_clips_with_a_warning():
     space = gym.spaces.Box(-np.inf, np.inf, shape=(1,))
     encoder = ObservationEncoder(space, running_bounds_steps=3)
