@@ -12,8 +12,9 @@ core. This script times two ways of doing that work with two processes on an emp
   Pursuit-Evasion v1 and makes one ``act``, one ``q_values`` and one ``observe`` (which compiles
   ``act_step``, ``q_values_step``, ``observe_step`` and what they call);
 * **split**: one process makes only the ``act`` and the ``q_values``, the other only the
-  ``observe``; each then waits until the other is done (a flag file) and trains every FALCON
-  preset for 3 trials, which loads the rest from the cache the other wrote.
+  ``observe``; each then waits until the other is done (a flag file) and does a first run's work
+  (``_common.FIRST_RUN``: every FALCON preset trained for 2 minefield trials), which loads the
+  rest from the cache the other wrote. The first way does that work too, from its own cache.
 
 Printed: each process's seconds and the wall time of each way. Sharing helps only as much as the
 two parts are equal: ``observe_step`` compiles the searches it calls itself.
@@ -27,11 +28,12 @@ import sys
 import tempfile
 import time
 
+from _common import FIRST_RUN
+
 CHILD = r"""
 import os, sys, time
 start = time.perf_counter()
 import gymnasium as gym, flfalcon
-from flfalcon.agents import PRESET_TABLE
 part, flag = sys.argv[1], sys.argv[2]
 kwargs = {"size": 16, "mission_steps": 12, "max_shelter_steps": 3, "min_start_range": 4}
 env = gym.make("flfalcon/PursuitEvasion-v1", **kwargs)
@@ -49,9 +51,8 @@ if part != "all":
     while not all(os.path.exists(f"{flag}.{p}") for p in ("act", "observe")):
         time.sleep(0.02)
 waited = time.perf_counter() - start - own
-for name, preset in PRESET_TABLE.items():
-    if preset.kind == "falcon":
-        flfalcon.make_agent(name, env, seed=1).learn(env, 3, seed=1)
+"""
+REPORT = r"""
 total = time.perf_counter() - start
 print(f"{part}: its own part {own:.1f} s, waited {waited:.1f} s, in all {total:.1f} s")
 """
@@ -63,7 +64,7 @@ def run_pair(parts: tuple[str, str]) -> float:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache}
         flag = os.path.join(cache, "done")
         start = time.perf_counter()
-        argv = [sys.executable, "-c", CHILD]
+        argv = [sys.executable, "-c", CHILD + FIRST_RUN + REPORT]
         children = [
             subprocess.Popen([*argv, part, flag], env=env, stdout=subprocess.PIPE, text=True)
             for part in parts

@@ -148,6 +148,9 @@ class FalconAgent(Agent):
         # QPolar's Q_g and Q_b, as floats: the compiled step returns them every step.
         self._good_q, self._bad_q = float(c.initial_good_q), float(c.initial_bad_q)
         self._previous_reward: float | None = None
+        # ρ^3 of performing: fixed, or NaN for the adapted one (the compiled step reads it so).
+        adapted = self._adaptive and c.adapted_vigilance_modes == "learn_and_perform"
+        self._perform_vigilance = math.nan if adapted else float(c.perform_reward_vigilance)
         self._dca_fields = _ALL_FIELDS if c.dca_choice_fields == "all" else _STATE_ONLY
         self._q_lookup_vigilances = c.q_lookup_vigilances()
         # Input norms |x^2|, |x^3| of the three kinds of lookup: one-hot A with R = (1, 1),
@@ -175,10 +178,8 @@ class FalconAgent(Agent):
             self._recent_state: tuple = _NO_RECENT_STATE
             self._all_valid = np.ones(self.n_actions, dtype=bool)
             # observe runs the next act's Direct Code Access on s' where act would run it:
-            # with DCA action selection. Performing uses the adapted ρ^3 (NaN) or a fixed one.
+            # with DCA action selection.
             self._dca_next = c.action_selection == "direct_code_access"
-            adapted = self._adaptive and c.adapted_vigilance_modes == "learn_and_perform"
-            self._dca_perform_vigilance = math.nan if adapted else c.perform_reward_vigilance
         self._follow_reward_map()
 
     # ------------------------------------------------------------------ properties
@@ -220,10 +221,9 @@ class FalconAgent(Agent):
 
     @property
     def perform_reward_vigilance(self) -> float:
-        c = self.config
-        if self._adaptive and c.adapted_vigilance_modes == "learn_and_perform":
-            return self._reward_vigilance
-        return c.perform_reward_vigilance
+        """ρ^3 used in PERFORM mode: the adapted value where it adapts for both, else fixed."""
+        fixed = self._perform_vigilance
+        return self._reward_vigilance if fixed != fixed else fixed
 
     # ------------------------------------------------------------------ state overlaps
 
@@ -485,9 +485,7 @@ class FalconAgent(Agent):
         its result is taken instead of a search: the same search on the same arrays.
         """
         net = self.network
-        vigilance = self._dca_perform_vigilance  # NaN: the adapted ρ^3, as observe_step reads it
-        if vigilance != vigilance:
-            vigilance = self._reward_vigilance
+        vigilance = self.perform_reward_vigilance
         done = entry[6]
         if done is not None and done[0] == net.revision and done[1] == vigilance:
             return done[2], done[3], done[4]
@@ -726,19 +724,16 @@ class FalconAgent(Agent):
             self._bad_q,
             self._reward_vigilance,
             self._dca_next,
-            self._dca_perform_vigilance,
+            self._perform_vigilance,
         )
         revision = net.adopt_compiled_changes(n)
+        self._good_q, self._bad_q = good, bad  # unchanged unless QPolar is in force
+        self._reward_vigilance = reward_vigilance
         state[3] = revision  # the step patched both buffers
         if not terminated:
             following[3] = revision
             if self._dca_next:  # the next act's Direct Code Access on s', already done
-                vigilance = self._dca_perform_vigilance
-                if vigilance != vigilance:
-                    vigilance = reward_vigilance
-                following[6] = (revision, vigilance, *next_dca)
-        self._good_q, self._bad_q = good, bad  # unchanged unless QPolar is in force
-        self._reward_vigilance = reward_vigilance
+                following[6] = (revision, self.perform_reward_vigilance, *next_dca)
         self._previous_reward = None if (terminated or truncated) else reward
 
     def end_trial(self) -> None:
