@@ -110,23 +110,25 @@ def per_call(calls, reps: int) -> float:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default="flfalcon/Minefield-v0")
     parser.add_argument("--warmup", type=int, default=1800, help="training trials first")
     parser.add_argument("--states", type=int, default=64, help="start states searched in turn")
     parser.add_argument("--reps", type=int, default=300, help="rounds over the states")
     args = parser.parse_args(argv)
     if not kernels.AVAILABLE:
         raise SystemExit("numba is not installed")
-    env = gym.make("flfalcon/Minefield-v0")
+    env = gym.make(args.env)
     agent = flfalcon.make_agent("fl-falcon-polarizedq", env, seed=1)
     agent.learn(env, args.warmup, seed=1)
     dca, lookups = searches(agent, env, args.states)
     print(
-        f"search_rows after {args.warmup} minefield trials, N = {agent.network.n_nodes}; "
+        f"search_rows after {args.warmup} {args.env} trials, N = {agent.network.n_nodes}; "
         f"µs per call, {args.states} states"
     )
     print("| search | in turn | repeated | in turn / repeated |")
     print("|---|---:|---:|---:|")
-    for name, calls in (("Direct Code Access, 1 row", dca), ("Q(s', ·), 5 rows", lookups)):
+    rows = f"Q(s', ·), {agent.n_actions} rows"
+    for name, calls in (("Direct Code Access, 1 row", dca), (rows, lookups)):
         in_turn = per_call(calls, args.reps)
         repeated = per_call([calls[0]] * len(calls), args.reps)
         print(f"| {name} | {in_turn:.2f} | {repeated:.2f} | {in_turn / repeated:.2f}x |")

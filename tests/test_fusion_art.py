@@ -233,6 +233,36 @@ def test_vectorized_search_equals_per_node_loop(case):
         assert np.all(matches >= np.asarray(vigilances))
 
 
+@st.composite
+def norm_one_cases(draw):
+    """Fields 1 and 2 whose inputs sum to exactly 1 (a one-hot action, R = (1, 0) or an even
+    split), with template values on the vigilance grid: the compiled search compares such a
+    field's overlap with ρ^k without dividing by its norm."""
+    n_nodes = draw(st.integers(1, 30))
+    norm_one = st.sampled_from([(1.0, 0.0), (0.0, 1.0), (0.25, 0.75), (0.5, 0.5)])
+    nodes = [
+        [np.array(draw(st.lists(value, min_size=3, max_size=3)))]
+        + [np.array(draw(st.lists(coarse, min_size=2, max_size=2))) for _ in range(2)]
+        for _ in range(n_nodes)
+    ]
+    inputs = [np.array(draw(st.lists(value, min_size=3, max_size=3)))]
+    inputs += [np.array(draw(norm_one)) for _ in range(2)]
+    vigilances = (draw(value), draw(coarse), draw(coarse))
+    return nodes, inputs, vigilances, sorted(draw(st.sets(st.integers(0, 2), min_size=1)))
+
+
+@settings(max_examples=300, deadline=None)
+@given(norm_one_cases())
+def test_a_field_of_norm_one_passes_exactly_where_its_match_reaches_the_vigilance(case):
+    # Templates on the grid put many matches exactly on ρ^k, where >= must hold and > must not.
+    nodes, inputs, vigilances, fields = case
+    expected = loop_search(nodes, inputs, vigilances, fields, [0.1] * 3, [1 / 3] * 3, 0.001, False)
+    for kernel in KERNELS:
+        net = network(nodes, SIZES, kernel=kernel)
+        result = net.search(inputs, vigilances, fields)
+        assert (result.node, result.state_vigilance) == expected, kernel
+
+
 def test_vectorized_search_equals_loop_on_thousands_of_random_networks(kernel):
     # 3,000 seeded networks: coarse values (ties, perfect matches, exact boundaries) mixed with
     # continuous ones, random vigilances, choice fields and the perfect-mismatch rule.

@@ -170,7 +170,13 @@ def _search_rows(
         for k in range(1, n_fields):
             rho = vigilances[k]
             norm = input_norms[k]
-            if rho > 0.0 and norm > 0.0:
+            if rho > 0.0 and norm == 1.0:
+                # x / 1.0 is x, bit for bit, and a one-hot action's or R = (1, 0)'s norm is 1:
+                # no division (the 8-row Q(s', ·) lookup on Pursuit-Evasion, 17.7 -> 14.6 µs in
+                # benchmarks/bench_search_rows.py).
+                for j in range(n):
+                    passes[j] = passes[j] & (overlaps[k, b, j] >= rho)
+            elif rho > 0.0 and norm > 0.0:
                 for j in range(n):
                     passes[j] = passes[j] & (overlaps[k, b, j] / norm >= rho)
             elif rho > 1.0:
