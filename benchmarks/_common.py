@@ -43,12 +43,13 @@ def print_end(began: float) -> None:
     print(f"total run time {time.perf_counter() - began:.0f} s")
 
 
-def time_steps(agent) -> list[float]:
+def time_steps(agent, nodes: list[int] | None = None) -> list[float]:
     """Time every step of ``agent`` from now on: act + observe seconds, one entry a step.
 
     The agent's ``act`` and ``observe`` are wrapped on the instance only (its class is left
     alone), so ``run_trial`` and ``learn`` call the timed ones. A step's entry is appended when
-    its ``observe`` returns, with the time of the ``act`` calls since the previous one.
+    its ``observe`` returns, with the time of the ``act`` calls since the previous one. With
+    ``nodes``, the network's size as each ``observe`` begins is appended to it, one a step.
     """
     steps: list[float] = []
     spent = [0.0]
@@ -61,6 +62,8 @@ def time_steps(agent) -> list[float]:
         return action
 
     def timed_observe(*args):
+        if nodes is not None:
+            nodes.append(agent.network.n_nodes)
         start = time.perf_counter()
         observe(agent, *args)
         steps.append(spent[0] + time.perf_counter() - start)

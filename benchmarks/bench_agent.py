@@ -116,6 +116,24 @@ step with the same network size; artlib's choice over state and action and its p
 equal ours for every node (1e-9), and its Q(s, a) lookup returns our argmax node. The script
 prints how many DCA searches resonated and how many LEARNs committed a node.
 
+The builds' turns
+-----------------
+The builds take turns every ``--block`` replayed steps (default 16): each build replays 16
+transitions, one after the other, then the next build does, and so on, so all of them see the
+same machine load, and a build's steps follow each other as they do in training. With
+``--block`` 1 every step comes right after the other two builds' steps, whose data (above all
+the numpy build's temporaries, some hundreds of kB a step) have pushed its own out of the
+caches. ``benchmarks/bench_replay_cache.py`` shows it: the compiled step at N = 300 took 28 µs
+replayed alone, 31 µs after 0.5 ms of pure-Python work before each step, 66 µs after a 4 MB
+numpy sweep, 50 µs after the other two builds' steps, and 31 µs with turns every 16 steps
+(session 6). Training never runs a step on such a cache, so the headline row uses blocks;
+N = 300 is also timed with turns every step, and that row is printed too.
+
+In training (``--training-trials``, default 2,000): one agent of each build trains on the
+minefield, the builds taking turns trial by trial, every step timed with the network's size.
+The rows read the steps taken while the network held 270-330 nodes and the steps of the last
+``--timed-trials`` trials.
+
 Timing
 ------
 ``time.perf_counter`` around each step, garbage collection off during it (as ``timeit``
@@ -126,7 +144,8 @@ seconds (default 30) per N.
 
 Targets (issue 17; each with the floor and the goal of the issue): the compiled step at N = 300
 (floor <= 40 µs, goal <= 15 µs; absolute, so read it beside the ``search`` and ``numpy`` rows
-measured in the same run); against artlib at N = 1,000 by medians (>= 500x, goal >= 1,000x);
+measured in the same run; replayed in blocks, replayed with turns every step, and in training
+at N = 270-330); against artlib at N = 1,000 by medians (>= 500x, goal >= 1,000x);
 against the interleaved floor at N = 10,000 (<= 3x, goal <= 2x). Also issue 8's: cost linear in
 N (N = 10,000 at most 15x N = 1,000). The machine is shared, so absolute times are noise; the
 ratios against the rows and floors measured in the same run are what count. The script always
@@ -334,31 +353,38 @@ def floor_input(bench: AgentBench, t: Transition) -> np.ndarray:
     return np.concatenate((bench.agent.encoder.encode(t.obs), np.ones(N_ACTIONS), [1.0, 0.0]))
 
 
-def time_ours(benches: dict[str, AgentBench], reps: int) -> dict[str, Timings]:
-    """Steps of every kernel's agent in turn, each after one floor pass, then hot floors."""
+def time_ours(benches: dict[str, AgentBench], reps: int, block: int) -> dict[str, Timings]:
+    """Steps of every kernel's agent, ``block`` at a time in turn, each after one floor pass.
+
+    The builds take turns every ``block`` steps, so they see the same machine load; within a
+    block one build's steps follow each other, as a training run's do. With ``block`` = 1 each
+    step follows the other builds' steps, whose data (the numpy build's temporaries above all)
+    have pushed its own out of the caches (see the module docstring). Then the hot floors.
+    """
     out = {kernel: Timings() for kernel in benches}
     first = next(iter(benches.values()))
     transitions = first.workload.transitions
-    for i in range(OUR_WARMUP + reps):
-        t = transitions[i % len(transitions)]
-        x = floor_input(first, t)
+    total = OUR_WARMUP + reps
+    for begin in range(0, total, block):
         for kernel, bench in benches.items():
-            net = bench.agent.network
-            floor = bench.floor(x)
-            dca = bench.agent._direct_code_access(t.obs)  # untimed: does DCA resonate?
-            action, seconds = bench.step(t)
-            size_after = net.n_nodes
-            bench.restore(transitions[(i + 1) % len(transitions)])
-            if size_after not in (bench.n, bench.n + 1):
-                raise AssertionError(f"{kernel}: a step left {size_after} nodes from {bench.n}")
-            if i >= OUR_WARMUP:
-                r = out[kernel]
-                r.steps.append(seconds)
-                r.floors.append(floor)
-                r.actions.append(action)
-                r.sizes_after.append(size_after)
-                r.resonated += dca != UNCOMMITTED
-                r.committed += size_after == bench.n + 1
+            for i in range(begin, min(begin + block, total)):
+                t = transitions[i % len(transitions)]
+                net = bench.agent.network
+                floor = bench.floor(floor_input(first, t))
+                dca = bench.agent._direct_code_access(t.obs)  # untimed: does DCA resonate?
+                action, seconds = bench.step(t)
+                size_after = net.n_nodes
+                bench.restore(transitions[(i + 1) % len(transitions)])
+                if size_after not in (bench.n, bench.n + 1):
+                    raise AssertionError(f"{kernel}: a step left {size_after} nodes from {bench.n}")
+                if i >= OUR_WARMUP:
+                    r = out[kernel]
+                    r.steps.append(seconds)
+                    r.floors.append(floor)
+                    r.actions.append(action)
+                    r.sizes_after.append(size_after)
+                    r.resonated += dca != UNCOMMITTED
+                    r.committed += size_after == bench.n + 1
     for kernel, bench in benches.items():
         if bench.agent.network.n_nodes != bench.n:
             raise AssertionError(f"{kernel}: the network was not restored to N nodes")
@@ -448,39 +474,57 @@ def breakdown(bench: AgentBench, reps: int) -> dict[str, float]:
     return {part: statistics.median(values) if values else None for part, values in times.items()}
 
 
-def time_in_training(kernels, trials: int, timed_trials: int, seed: int):
-    """µs per step (act + observe) of each build in real training, at the end of a long run.
+@dataclass
+class Training:
+    steps: list[float]  # seconds of every step (act + observe) of the run
+    nodes: list[int]  # the network's size as each step's observe began
+    timed_from: int  # the first step of the last ``timed_trials`` trials
+    nodes_at_end: int
 
-    One agent of each build is trained on the minefield for ``trials - timed_trials`` trials
-    (seed ``seed``), which leaves about 300 nodes at 2,000 trials; the builds then take the
-    last ``timed_trials`` trials, one trial each in turn, each on its own env reset with the
-    same seed, so they see the same machine load and, being bit-identical, take the very same
-    steps (checked). Every act and observe of those trials is timed, garbage collection off.
-    Unlike the replayed steps above, the state is the one training leaves: the ε of the run,
-    the learned Q values, and the nodes committed at the rate training commits them.
-    Returns {build: (step seconds, nodes at the end)}.
+
+def time_in_training(kernels, trials: int, timed_trials: int, seed: int) -> dict[str, Training]:
+    """µs per step (act + observe) of each build in real training, every step of the run.
+
+    One agent of each build is trained on the minefield for ``trials`` trials (seed ``seed``),
+    the builds taking turns trial by trial, so they see the same machine load and, being
+    bit-identical, take the very same steps (checked). Every act and observe is timed,
+    garbage collection off, with the network's size at each step. Two rows read it: the steps
+    taken while the network held 270-330 nodes (the N = 300 of the replayed steps) and the
+    steps of the last ``timed_trials`` trials. Unlike the replayed steps above, the state is
+    the one training leaves: the ε of the run, the learned Q values, and the nodes committed
+    at the rate training commits them; nothing is restored between steps.
     """
-    agents, envs, times = {}, {}, {}
+    agents, envs, runs = {}, {}, {}
     for kernel in kernels:
         env = gym.make(ENV_ID)
         agent = flfalcon.make_agent(PRESET, env, seed=seed, search_kernel=SEARCH_KERNEL[kernel])
         if kernel == "search":
             agent._compiled = False
-        agent.learn(env, trials - timed_trials, seed=seed)
-        agents[kernel], envs[kernel], times[kernel] = agent, env, time_steps(agent)
+        nodes: list[int] = []
+        agents[kernel], envs[kernel] = agent, env
+        runs[kernel] = Training(time_steps(agent, nodes), nodes, 0, 0)
     records = {kernel: [] for kernel in kernels}
-    for trial in range(timed_trials):
+    for trial in range(trials):
         for kernel in kernels:
+            if trial == trials - timed_trials:
+                runs[kernel].timed_from = len(runs[kernel].steps)
             gc.disable()
             record = agents[kernel].run_trial(
-                envs[kernel], trial, seed=seed + 1 if trial == 0 else None
+                envs[kernel], trial, seed=seed if trial == 0 else None
             )
             gc.enable()
             records[kernel].append((record.steps, record.outcome, record.code_population))
     first, *others = (records[k] for k in kernels)
     if any(other != first for other in others):
         raise AssertionError(f"in training, the {kernels} agents took different trials")
-    return {k: (times[k], agents[k].network.n_nodes) for k in kernels}
+    for kernel in kernels:
+        runs[kernel].nodes_at_end = agents[kernel].network.n_nodes
+    return runs
+
+
+def steps_near(run: Training, low: int, high: int) -> list[float]:
+    """The seconds of the steps taken while the network held ``low`` to ``high`` nodes."""
+    return [t for t, n in zip(run.steps, run.nodes, strict=True) if low <= n <= high]
 
 
 # ---------------------------------------------------------------------------- artlib
@@ -628,51 +672,76 @@ def verdict(value: float, floor: float, goal: float, higher_is_better: bool) -> 
     return "GOAL" if met(goal) else "FLOOR" if met(floor) else "MISSED"
 
 
-def issue_17_rows(kernels, ours, theirs, training=None) -> list[list[str]]:
-    """The agent-level rows of issue 17's table, for the compiled build and its references."""
+def step_row(label: str, steps: dict[str, list[float]], kernels) -> list[str]:
+    """A row of the N = 300 step target: the compiled build's median, the others beside it."""
+    median = statistics.median
+    step = median(steps["compiled"])
+    reference = ", ".join(
+        f"{k} {fmt_us(median(steps[k]))} µs ({median(steps[k]) / step:.1f}x the compiled step)"
+        for k in kernels
+        if k != "compiled"
+    )
+    return [
+        label,
+        reference or "-",
+        "<= 40 µs",
+        "<= 15 µs",
+        f"{fmt_us(step)} µs (min {fmt_us(min(steps['compiled']))})",
+        verdict(step, 40e-6, 15e-6, higher_is_better=False),
+    ]
+
+
+def issue_17_rows(kernels, ours, theirs, block, cold=None, training=None) -> list[list[str]]:
+    """The agent-level rows of issue 17's table, for the compiled build and its references.
+
+    ``cold`` holds the N = 300 steps replayed with the builds rotated every step.
+    """
     rows = []
     median = statistics.median
     others = [k for k in kernels if k != "compiled"]
     if "compiled" not in kernels:
         return [["(the compiled build was not timed)", "-", "-", "-", "-", "-"]]
-    if training is not None:
-        steps, nodes = training["compiled"]
-        step = median(steps)
-        reference = ", ".join(
-            f"{k} {fmt_us(median(training[k][0]))} µs "
-            f"({median(training[k][0]) / step:.1f}x the compiled step)"
-            for k in others
-        )
-        rows.append(
-            [
-                f"fl-falcon-polarizedq step in training, N = {nodes:,} at the end",
-                reference or "-",
-                "<= 40 µs",
-                "<= 15 µs",
-                f"{fmt_us(step)} µs (min {fmt_us(min(steps))})",
-                verdict(step, 40e-6, 15e-6, higher_is_better=False),
-            ]
-        )
     if (300, "compiled") in ours:
-        step = median(ours[300, "compiled"].steps)
-        reference = ", ".join(
-            f"{k} {fmt_us(median(ours[300, k].steps))} µs "
-            f"({median(ours[300, k].steps) / step:.1f}x the compiled step)"
-            for k in others
-        )
         rows.append(
-            [
-                "fl-falcon-polarizedq step at N = 300, replayed steps interleaved",
-                reference or "-",
-                "<= 40 µs",
-                "<= 15 µs",
-                f"{fmt_us(step)} µs (min {fmt_us(min(ours[300, 'compiled'].steps))})",
-                verdict(step, 40e-6, 15e-6, higher_is_better=False),
-            ]
+            step_row(
+                f"fl-falcon-polarizedq step at N = 300, replayed, the builds taking turns "
+                f"every {block} steps",
+                {k: ours[300, k].steps for k in kernels},
+                kernels,
+            )
         )
     else:
         rows.append(
             ["step at N = 300", "n/a (300 not in --sizes)", "<= 40 µs", "<= 15 µs", "-", "-"]
+        )
+    if cold is not None:
+        rows.append(
+            step_row(
+                "the same, the builds taking turns every step (each step on a cache the "
+                "others have flushed)",
+                {k: cold[k].steps for k in kernels},
+                kernels,
+            )
+        )
+    if training is not None:
+        near = {k: steps_near(training[k], 270, 330) for k in kernels}
+        if near["compiled"]:
+            rows.append(
+                step_row(
+                    f"fl-falcon-polarizedq step in training, the {len(near['compiled']):,} "
+                    "steps taken at N = 270-330",
+                    near,
+                    kernels,
+                )
+            )
+        last = {k: training[k].steps[training[k].timed_from :] for k in kernels}
+        rows.append(
+            step_row(
+                f"fl-falcon-polarizedq step in training, the last trials, N = "
+                f"{training['compiled'].nodes_at_end:,} at the end",
+                last,
+                kernels,
+            )
         )
     if (1000, "compiled") in ours and theirs.get(1000):
         art = median(theirs[1000])
@@ -760,6 +829,13 @@ def main(argv: list[str] | None = None) -> int:
         "--reps", type=int, default=200, help="timed flfalcon steps per case (default 200)"
     )
     parser.add_argument(
+        "--block",
+        type=int,
+        default=16,
+        help="replayed steps a build takes before the next build's turn (default 16; with "
+        "more than 1, N = 300 is also timed with the builds taking turns every step)",
+    )
+    parser.add_argument(
         "--artlib-reps", type=int, default=20, help="timed artlib steps per N at most (default 20)"
     )
     parser.add_argument(
@@ -842,12 +918,15 @@ def main(argv: list[str] | None = None) -> int:
     skipped: dict[int, str] = {}
     notes: list[str] = []
     last_artlib: tuple[int, float] | None = None
+    cold: dict[str, Timings] | None = None
     if modules is not None:
         probe = AgentBench(workload, 8, args.kernels[0], args.seed)
         warm_up_artlib(modules, workload, probe.agent)
     for n in args.sizes:
         benches = {kernel: AgentBench(workload, n, kernel, args.seed) for kernel in args.kernels}
-        for kernel, result in time_ours(benches, args.reps).items():
+        if n == 300 and args.block > 1:
+            cold = time_ours(benches, args.reps, 1)
+        for kernel, result in time_ours(benches, args.reps, args.block).items():
             ours[n, kernel] = result
             notes.append(
                 f"N={n} {kernel}: DCA resonated in {result.resonated}/{args.reps} steps, "
@@ -928,24 +1007,30 @@ def main(argv: list[str] | None = None) -> int:
             args.kernels, args.training_trials, args.timed_trials, args.seed
         )
         print(
-            f"In training: µs per step (act + observe) over the last {args.timed_trials} of "
-            f"{args.training_trials} minefield trials, the builds taking turns trial by trial"
+            f"In training: µs per step (act + observe) over {args.training_trials} minefield "
+            "trials, the builds taking turns trial by trial"
         )
         print()
         print("| kernel | steps | median µs | mean µs | min µs | nodes at the end |")
         print("|---|---:|---:|---:|---:|---:|")
-        for kernel, (steps, nodes) in training.items():
-            print(
-                f"| {kernel} | {len(steps):,} | {fmt_us(statistics.median(steps))} | "
-                f"{fmt_us(statistics.fmean(steps))} | {fmt_us(min(steps))} | {nodes:,} |"
-            )
+        for kernel, run in training.items():
+            for label, steps in (
+                ("N = 270-330", steps_near(run, 270, 330)),
+                (f"last {args.timed_trials} trials", run.steps[run.timed_from :]),
+            ):
+                if steps:
+                    print(
+                        f"| {kernel}, {label} | {len(steps):,} | "
+                        f"{fmt_us(statistics.median(steps))} | {fmt_us(statistics.fmean(steps))}"
+                        f" | {fmt_us(min(steps))} | {run.nodes_at_end:,} |"
+                    )
         print()
         notes.append(f"in training, the {', '.join(args.kernels)} agents took the same trials")
 
     print("Targets of issue 17 (medians; each beside its reference measured in this run):")
     print("| measure | reference (this run) | floor | goal | measured | verdict |")
     print("|---|---|---|---|---|---|")
-    for row in issue_17_rows(args.kernels, ours, theirs, training):
+    for row in issue_17_rows(args.kernels, ours, theirs, args.block, cold, training):
         print("| " + " | ".join(row) + " |")
     for kernel in args.kernels:
         if (1000, kernel) in ours and (10000, kernel) in ours:
