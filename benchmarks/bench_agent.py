@@ -476,6 +476,8 @@ def breakdown(bench: AgentBench, reps: int) -> dict[str, float]:
 
 @dataclass
 class Training:
+    """One build's timed training run."""
+
     steps: list[float]  # seconds of every step (act + observe) of the run
     nodes: list[int]  # the network's size as each step's observe began
     timed_from: int  # the first step of the last ``timed_trials`` trials
@@ -872,6 +874,8 @@ def main(argv: list[str] | None = None) -> int:
         help="trials timed at the end of that run (default 200)",
     )
     args = parser.parse_args(argv)
+    if args.block < 1:
+        parser.error(f"--block takes a positive number of steps, got {args.block}")
     began = time.perf_counter()
 
     modules, artlib_missing = (None, "--skip-artlib") if args.skip_artlib else import_artlib()
@@ -926,6 +930,8 @@ def main(argv: list[str] | None = None) -> int:
         benches = {kernel: AgentBench(workload, n, kernel, args.seed) for kernel in args.kernels}
         if n == 300 and args.block > 1:
             cold = time_ours(benches, args.reps, 1)
+            if len({tuple(result.actions) for result in cold.values()}) > 1:
+                raise AssertionError(f"N={n}, turns every step: the builds took different steps")
         for kernel, result in time_ours(benches, args.reps, args.block).items():
             ours[n, kernel] = result
             notes.append(
