@@ -211,6 +211,157 @@ def test_act_takes_the_direct_code_access_observe_ran_and_only_while_it_holds(mo
     assert len(calls) == 2
 
 
+@pytest.mark.parametrize(
+    ("env_id", "env_kwargs", "trials"),
+    [("flfalcon/Minefield-v0", {}, 300), ("flfalcon/PursuitEvasion-v1", PURSUIT_KWARGS, 150)],
+)
+def test_q_of_s_prime_is_kept_only_where_a_fresh_lookup_agrees(
+    monkeypatch, env_id, env_kwargs, trials
+):
+    """observe keeps the Q(s', ·) it read before LEARN where LEARN cannot have changed a row of
+    it; after every step that kept it, a fresh lookup on the network as it now is must give
+    the same values, bit for bit, and most steps must keep it."""
+    env = gym.make(env_id, **env_kwargs)
+    agent = make_agent("fl-falcon-polarizedq", env, seed=3)
+    observe_step = falcon_step.observe_step
+    kept: list[np.ndarray] = []
+
+    def recording(*args):
+        result = observe_step(*args)
+        kept.append(result[-2] if result[-1] else None)
+        return result
+
+    monkeypatch.setattr(falcon_step, "observe_step", recording)
+    checked = steps = 0
+    original = agent.observe
+
+    def observe(obs, action, reward, next_obs, terminated, truncated, info):
+        nonlocal checked, steps
+        original(obs, action, reward, next_obs, terminated, truncated, info)
+        steps += not terminated
+        if kept.pop() is None:
+            return
+        entry = agent._buffered_state(next_obs)
+        net = agent.network
+        assert entry[5] == (net.revision, agent.config.initial_q)
+        alphas, gammas, sizes, _ = agent._network_parameters
+        weights, weight_norms, _, _ = net.node_arrays()
+        fresh_q, _, _ = falcon_step.q_values_step(
+            weights, weight_norms, net.n_nodes, alphas, gammas, sizes,
+            agent._step_floats, agent._step_ints, entry[2], entry[1],
+        )  # fmt: skip
+        assert entry[4].tobytes() == fresh_q.tobytes()
+        checked += 1
+
+    agent.observe = observe
+    agent.learn(env, trials, seed=4)
+    assert checked >= 0.4 * steps  # the check is not dead code: most steps keep Q(s', ·)
+
+
+def test_the_q_rows_check_vouches_only_for_rows_a_fresh_lookup_finds_again():
+    """falcon_step._q_rows_unchanged on random networks: one node J is changed (or added), as
+    LEARN would; wherever the check vouches for the lookup made before, a fresh lookup after
+    must find the same node in every row. Coarse template values make ties and vigilance
+    boundaries common; J often moves past a row's target, in either direction. Half the cases
+    give the action field a small contribution γ^2, so that a node of another action, which
+    fails the row's action vigilance, can come before the row's target and raise its state
+    vigilance by match tracking."""
+    rng = np.random.default_rng(8)
+    grid = np.array([0.0, 0.25, 0.5, 0.75, 1.0])
+    env = gym.make("flfalcon/Minefield-v0")
+    vouched = cases = 0
+    for case in range(900):
+        contributions = (1 / 3, 1 / 3, 1 / 3) if case % 2 else (0.9, 0.02, 0.08)
+        agent = make_agent(
+            "fl-falcon-polarizedq",
+            env,
+            seed=case,
+            contributions=contributions,
+            q_lookup=("paper", "simulator", "hybrid")[case % 3],
+            state_vigilance=float(rng.choice([0.5, 0.75, 0.9, 0.95])),
+        )
+        net, size, n_actions = agent.network, agent.encoder.size, agent.n_actions
+        base = rng.choice(grid, size)
+        for _ in range(int(rng.integers(1, 25))):
+            state = np.where(rng.random(size) < 0.2, rng.choice(grid, size), base)
+            q = rng.choice(grid)
+            net.commit([state, np.eye(n_actions)[rng.integers(n_actions)], np.array([q, 1 - q])])
+        net.ensure_room()
+        x = np.where(rng.random(size) < 0.2, rng.choice(grid, size), base)
+        overlap = np.zeros(net.capacity)
+        overlap[: net.n_nodes] = net.field_overlap(0, x)
+        weights, weight_norms, _, _ = net.node_arrays()
+        alphas, gammas, sizes, _ = agent._network_parameters
+        fp, ip, norm = agent._step_floats, agent._step_ints, float(x.sum())
+
+        parameters = (alphas, gammas, sizes, fp, ip, overlap, norm)
+        n = net.n_nodes
+        _, nodes, none_could = falcon_step.q_values_step(weights, weight_norms, n, *parameters)
+        node = int(rng.integers(n + 1))  # n: LEARN adds a node
+        before = np.empty(0)
+        if node < n:
+            before = np.array(
+                [overlap[node], weight_norms[0, node], weight_norms[1, node]]
+                + list(weights[size : size + n_actions, node])
+            )
+        column = weights[:, node]
+        column[:size] = np.where(rng.random(size) < 0.5, rng.choice(grid, size), base)
+        column[size : size + n_actions] = rng.choice(grid, n_actions) * (rng.random() < 0.3)
+        column[size + rng.integers(n_actions)] = 1.0
+        for k, (start, stop) in enumerate(((0, size), (size, size + n_actions))):
+            weight_norms[k, node] = functools.reduce(lambda a, b: a + b, column[start:stop])
+        overlap[node] = np.minimum(column[:size], x).sum()
+        n_after = max(n, node + 1)
+        holds = falcon_step._q_rows_unchanged(
+            weights, weight_norms, alphas, gammas, fp, ip, overlap, norm, nodes, none_could,
+            node, before,
+        )  # fmt: skip
+        cases += 1
+        if holds:
+            vouched += 1
+            fresh = falcon_step.q_values_step(weights, weight_norms, n_after, *parameters)[1]
+            assert fresh.tolist() == nodes.tolist(), case
+    assert 0.1 * cases < vouched < 0.9 * cases  # both answers are exercised
+
+
+def test_the_q_rows_check_refuses_a_row_whose_node_came_before_its_target():
+    """A hand-built lookup where J, before LEARN, came before row 0's target t and raised the
+    state vigilance past node i's match: i failed, t resonated. LEARN moves J behind t, so i
+    now resonates first. J is behind t after LEARN, so only J's place before LEARN tells."""
+    env = gym.make("flfalcon/Minefield-v0")
+    agent = make_agent(
+        "fl-falcon-polarizedq", env, contributions=(0.9, 0.02, 0.08), state_vigilance=0.5
+    )
+    net, size, n_actions = agent.network, agent.encoder.size, agent.n_actions
+    x = np.zeros(size)
+    x[:4] = 1.0  # |x| = 4
+    j_state, i_state, t_state = np.zeros(size), np.zeros(size), np.zeros(size)
+    j_state[:3] = 1.0  # m = 0.75, |w| = 3: choice 0.9 * 3 / 3.1
+    i_state[:3], i_state[10] = 1.0, 0.5  # m = 0.75, |w| = 3.5, action 0: 0.75 + 0.02 / 1.1
+    t_state[:4], t_state[11] = 1.0, 1.0  # m = 1, |w| = 5, action 0: 0.9 * 4 / 5.1 + 0.02 / 1.1
+    reward = np.array([0.5, 0.5])
+    net.commit([j_state, np.zeros(n_actions), reward])  # J fails every row's action vigilance
+    net.commit([i_state, np.eye(n_actions)[0], reward])
+    net.commit([t_state, np.eye(n_actions)[0], reward])
+    weights, weight_norms, _, _ = net.node_arrays()
+    alphas, gammas, sizes, _ = agent._network_parameters
+    overlap = np.zeros(net.capacity)
+    overlap[:3] = net.field_overlap(0, x)
+    parameters = (alphas, gammas, sizes, agent._step_floats, agent._step_ints, overlap, 4.0)
+    _, nodes, none_could = falcon_step.q_values_step(weights, weight_norms, 3, *parameters)
+    assert nodes.tolist() == [2, -1, -1, -1, -1]  # J raised ρ^1 to 0.751: i failed, t resonated
+    before = np.concatenate(([overlap[0], weight_norms[0, 0], weight_norms[1, 0]], np.zeros(5)))
+    weights[12:15, 0] = 1.0  # LEARN spreads J: |w| = 6, choice 0.9 * 3 / 6.1, behind t
+    weight_norms[0, 0] = 6.0
+    args = (weights, weight_norms, alphas, gammas, agent._step_floats, agent._step_ints)
+    holds = falcon_step._q_rows_unchanged(*args, overlap, 4.0, nodes, none_could, 0, before)
+    fresh = falcon_step.q_values_step(weights, weight_norms, 3, *parameters)[1]
+    assert fresh.tolist() == [1, -1, -1, -1, -1]  # i, which J no longer shuts out
+    assert not holds
+    # Without J's place before LEARN the check would have vouched for row 0's stale t.
+    assert falcon_step._q_rows_unchanged(*args, overlap, 4.0, nodes, none_could, 0, np.empty(0))
+
+
 def test_an_array_written_in_place_is_looked_up_afresh():
     """The step reuses the entry of the array it last looked up, only while its bytes hold."""
     env = gym.make("flfalcon/Minefield-v0")

@@ -371,7 +371,7 @@ class FalconAgent(Agent):
             return falcon_step.q_values_step(
                 weights, weight_norms, net.n_nodes, alphas, gammas, sizes,
                 self._step_floats, self._step_ints, state_overlap, state_norm,
-            )  # fmt: skip
+            )[0]  # fmt: skip
         if net.n_nodes == 0:
             return np.full(self.n_actions, self.config.initial_q)
         nodes, _, _ = net.search_batch(
@@ -693,38 +693,40 @@ class FalconAgent(Agent):
         known_q = state[4][action] if state[5] == (net.revision, c.initial_q) else np.nan
         alphas, gammas, sizes, rates = self._network_parameters
         weights, weight_norms, confidence, age = net.node_arrays()
-        n, _, _, good, bad, reward_vigilance, *next_dca = falcon_step.observe_step(
-            weights,
-            weight_norms,
-            confidence,
-            age,
-            net.n_nodes,
-            rates,
-            alphas,
-            gammas,
-            sizes,
-            self._step_floats,
-            self._step_ints,
-            state[0],
-            state[1],
-            state[2],
-            following[0],
-            following[1],
-            following[2],
-            fresh,
-            mask,
-            action,
-            scaled,
-            terminal,
-            polarity,
-            terminated,
-            certainty_value,
-            known_q,
-            self._good_q,
-            self._bad_q,
-            self._reward_vigilance,
-            self._dca_next,
-            self._perform_vigilance,
+        n, _, _, good, bad, reward_vigilance, *next_dca, next_q, next_q_holds = (
+            falcon_step.observe_step(
+                weights,
+                weight_norms,
+                confidence,
+                age,
+                net.n_nodes,
+                rates,
+                alphas,
+                gammas,
+                sizes,
+                self._step_floats,
+                self._step_ints,
+                state[0],
+                state[1],
+                state[2],
+                following[0],
+                following[1],
+                following[2],
+                fresh,
+                mask,
+                action,
+                scaled,
+                terminal,
+                polarity,
+                terminated,
+                certainty_value,
+                known_q,
+                self._good_q,
+                self._bad_q,
+                self._reward_vigilance,
+                self._dca_next,
+                self._perform_vigilance,
+            )
         )
         revision = net.adopt_compiled_changes(n)
         self._good_q, self._bad_q = good, bad  # unchanged unless QPolar is in force
@@ -734,6 +736,9 @@ class FalconAgent(Agent):
             following[3] = revision
             if self._dca_next:  # the next act's Direct Code Access on s', already done
                 following[6] = (revision, self.perform_reward_vigilance, *next_dca)
+            if next_q_holds:  # Q(s', ·) on the network as it now is (see _buffered_q_values)
+                following[4] = next_q
+                following[5] = (revision, c.initial_q)
         self._previous_reward = None if (terminated or truncated) else reward
 
     def end_trial(self) -> None:

@@ -36,6 +36,7 @@ import numpy as np
 from flfalcon.art import kernels
 from flfalcon.art.equations import (
     bidirectional_template_learning_scalar,
+    choice_term,
     reinforced_confidence,
     standard_template_learning_scalar,
 )
@@ -165,7 +166,7 @@ def _q_node(weights, weight_norms, n, alphas, gammas, sizes, fp, ip, overlap, no
     input_norms = np.array([norm, 1.0, 2.0])
     vigilances = np.array([fp[F_Q_VIGILANCE_1], fp[F_Q_VIGILANCE_2], fp[F_Q_VIGILANCE_3]])
     in_choice = np.array([True, True, False])
-    nodes, _, _ = kernels.search_rows(
+    nodes, _, _, _ = kernels.search_rows(
         stacked,
         weight_norms,
         input_norms,
@@ -190,13 +191,14 @@ def _q_value(weights, node, fp, ip):
 
 @kernels.jitable
 def _q_all(weights, weight_norms, n, alphas, gammas, sizes, fp, ip, overlap, norm):
-    """Q(s, a) of every action, in one batched search whose rows share the state overlap."""
+    """Q(s, a) of every action, in one batched search whose rows share the state overlap;
+    returns (Q, each row's node, -1 for none; whether no node could resonate in the row)."""
     n_actions = ip[I_N_ACTIONS]
     state_size = ip[I_STATE_SIZE]
     q = np.empty(n_actions)
     if n == 0:
         q[:] = fp[F_INITIAL_Q]
-        return q
+        return q, np.full(n_actions, -1), np.ones(n_actions, dtype=np.bool_)
     stacked = np.empty((3, n_actions, n))
     for j in range(n):
         stacked[0, 0, j] = overlap[j]  # the rows share it (the other rows' copies are unread)
@@ -210,7 +212,7 @@ def _q_all(weights, weight_norms, n, alphas, gammas, sizes, fp, ip, overlap, nor
     input_norms = np.array([norm, 1.0, 2.0])
     vigilances = np.array([fp[F_Q_VIGILANCE_1], fp[F_Q_VIGILANCE_2], fp[F_Q_VIGILANCE_3]])
     in_choice = np.array([True, True, False])
-    nodes, _, _ = kernels.search_rows(
+    nodes, _, _, none_could = kernels.search_rows(
         stacked,
         weight_norms,
         input_norms,
@@ -225,7 +227,72 @@ def _q_all(weights, weight_norms, n, alphas, gammas, sizes, fp, ip, overlap, nor
     )
     for a in range(n_actions):
         q[a] = _q_value(weights, nodes[a], fp, ip)
-    return q
+    return q, nodes, none_could
+
+
+@kernels.jitable
+def _lookup_choice(state_overlap, state_norm, action_value, action_norm, alphas, gammas):
+    """A node's choice in one row of :func:`_q_all`'s lookup, summed as ``search_rows`` sums it:
+    0.0 + the state term, then the term of the row's action template value."""
+    state_term = 0.0 + choice_term(state_overlap, state_norm, alphas[0], gammas[0])
+    return state_term + choice_term(action_value, action_norm, alphas[1], gammas[1])
+
+
+@kernels.jitable
+def _q_rows_unchanged(
+    weights, weight_norms, alphas, gammas, fp, ip, overlap, norm, nodes, none_could, node, before
+):
+    """Whether every row of a :func:`_q_all` lookup made before LEARN finds the same node after.
+
+    LEARN changed node J = ``node`` and no other. ``before`` holds what J was before it (its
+    state overlap, |w_J^1|, |w_J^2|, then its action template), and is empty where LEARN added
+    J; ``overlap`` is the state overlap after LEARN, ``norm`` the state's |x|. A row's search
+    (Algorithm 1) tries the untried nodes by falling choice, ties by index, and resonates with
+    the first that passes at the vigilance the nodes before it raised: its target t.
+
+    - Where t is not J and J comes after t both before LEARN and after it, the row tries the
+      same nodes and reads the same of them, so it ends at t again, with t's unchanged Q.
+    - Where no node could resonate even at the row's own vigilance (``none_could``), every
+      other node still cannot; the row still finds none if J cannot either: J's action template
+      fails ρ^2 (the action's |x| is 1, so its match is the template value itself), or J's
+      state match m = |x ∧ w_J| / |x| falls short of ρ^1.
+
+    Any other row is not vouched for.
+    """
+    state_size = ip[I_STATE_SIZE]
+    action_vigilance = fp[F_Q_VIGILANCE_2]
+    for b in range(nodes.size):
+        target = nodes[b]
+        row = state_size + b
+        if target < 0:
+            if not none_could[b]:
+                return False
+            action_fails = action_vigilance > 0.0 and weights[row, node] < action_vigilance
+            state_fails = norm > 0.0 and overlap[node] / norm < fp[F_Q_VIGILANCE_1]
+            if not (action_fails or state_fails):
+                return False
+            continue
+        if target == node:
+            return False
+        bar = _lookup_choice(
+            overlap[target],
+            weight_norms[0, target],
+            weights[row, target],
+            weight_norms[1, target],
+            alphas,
+            gammas,
+        )
+        after = _lookup_choice(
+            overlap[node], weight_norms[0, node], weights[row, node], weight_norms[1, node],
+            alphas, gammas,
+        )  # fmt: skip
+        if after > bar or (after == bar and node < target):
+            return False
+        if before.size:
+            earlier = _lookup_choice(before[0], before[1], before[3 + b], before[2], alphas, gammas)
+            if earlier > bar or (earlier == bar and node < target):
+                return False
+    return True
 
 
 @kernels.jitable
@@ -293,7 +360,7 @@ def _direct_code_access(
     vigilances = np.array([fp[F_STATE_VIGILANCE], fp[F_PERFORM_ACTION_VIGILANCE], vigilance])
     state_only = ip[I_DCA_STATE_ONLY] != 0
     in_choice = np.array([True, not state_only, not state_only])
-    nodes, _, _ = kernels.search_rows(
+    nodes, _, _, _ = kernels.search_rows(
         stacked,
         weight_norms,
         input_norms,
@@ -331,7 +398,8 @@ def _build(digest):
     """
 
     def q_values(weights, weight_norms, n, alphas, gammas, sizes, fp, ip, overlap, norm):
-        """Q(s, a) of every action (the agent's ``_q_all``); observe_step reads Q(s', ·) so."""
+        """:func:`_q_all`: Q(s, ·) and the rows' nodes, for the agent's ``_q_all``;
+        observe_step reads Q(s', ·) so."""
         _ = digest
         return _q_all(weights, weight_norms, n, alphas, gammas, sizes, fp, ip, overlap, norm)
 
@@ -368,8 +436,9 @@ def _build(digest):
         next_dca,
         perform_vigilance,
     ):
-        """One learning step; returns (n, node, new node, Q_g, Q_b, ρ^3) after it, and the
-        Direct Code Access result (node, best action, ties) on s' (see ``next_dca``).
+        """One learning step; returns (n, node, new node, Q_g, Q_b, ρ^3) after it, the
+        Direct Code Access result (node, best action, ties) on s' (see ``next_dca``), and
+        Q(s', ·) as step 1 read it with whether it still holds (:func:`_q_rows_unchanged`).
 
         ``known_q`` is Q(s, a) where the caller has read it from this very network (its
         batched Q(s, ·) lookup finds the same node), NaN otherwise.
@@ -392,6 +461,9 @@ def _build(digest):
         reward_row = state_size + n_actions
 
         # 1. Q(s, a) and max_a' Q(s', a').
+        next_q = np.empty(0)
+        next_nodes = np.empty(0, dtype=np.int64)
+        next_none_could = np.empty(0, dtype=np.bool_)
         q = fp[F_INITIAL_Q]
         if known_q == known_q:  # not NaN
             q = known_q
@@ -419,7 +491,7 @@ def _build(digest):
                 )
             # The module's compiled q_values_step (a global, resolved when this compiles): one
             # compiled lookup serves both, and a closure over it would defeat numba's cache.
-            next_q = q_values_step(
+            next_q, next_nodes, next_none_could = q_values_step(
                 weights, weight_norms, n, alphas, gammas, sizes, fp, ip, next_overlap, next_norm
             )
             next_max = _masked_max(next_q, next_mask)
@@ -479,7 +551,7 @@ def _build(digest):
                 [fp[F_STATE_VIGILANCE], fp[F_LEARN_ACTION_VIGILANCE], reward_vigilance]
             )
             in_choice = np.array([True, True, True])
-            nodes, _, mismatches = kernels.search_rows(
+            nodes, _, mismatches, _ = kernels.search_rows(
                 stacked,
                 weight_norms,
                 input_norms,
@@ -495,6 +567,15 @@ def _build(digest):
             node = nodes[0]
             perfect_mismatch = mismatches[0]
         new_node = node < 0
+        # What node J was before LEARN changes it, for the Q(s', ·) check of step 9.
+        before = np.empty(0)
+        if not new_node and not terminated:
+            before = np.empty(3 + n_actions)
+            before[0] = next_overlap[node]
+            before[1] = weight_norms[0, node]
+            before[2] = weight_norms[1, node]
+            for a in range(n_actions):
+                before[3 + a] = weights[state_size + a, node]
         if new_node:
             node = n
             for i in range(size):
@@ -585,6 +666,14 @@ def _build(digest):
                 next_norm,
                 vigilance,
             )
+        # 9. Q(s', ·) as step 1 read it, where LEARN cannot have changed a row of it: then the
+        # next act's exploration and the next observe's Q(s', a') read it instead of a lookup.
+        next_q_holds = False
+        if not terminated and next_nodes.size:
+            next_q_holds = _q_rows_unchanged(
+                weights, weight_norms, alphas, gammas, fp, ip, next_overlap, next_norm,
+                next_nodes, next_none_could, node, before,
+            )  # fmt: skip
         return (
             n,
             node,
@@ -595,6 +684,8 @@ def _build(digest):
             dca_node,
             dca_best,
             dca_ties,
+            next_q,
+            next_q_holds,
         )
 
     def act_step(

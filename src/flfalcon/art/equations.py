@@ -49,6 +49,12 @@ def norm(p: np.ndarray) -> np.ndarray:
     return total
 
 
+@jitable
+def choice_term(overlap, template_norm, choice_parameter, contribution):
+    """One field's term of the choice function, γ^k |x^k ∧ w_j^k| / (α^k + |w_j^k|)."""
+    return contribution * overlap / (choice_parameter + template_norm)
+
+
 def choice_function(
     overlaps: Sequence[np.ndarray | float],
     template_norms: Sequence[np.ndarray | float],
@@ -65,7 +71,7 @@ def choice_function(
     for overlap, template_norm, alpha, gamma in zip(
         overlaps, template_norms, choice_parameters, contributions, strict=True
     ):
-        total = total + gamma * overlap / (alpha + template_norm)
+        total = total + choice_term(overlap, template_norm, alpha, gamma)
     return total
 
 

@@ -654,7 +654,7 @@ class FusionART:
             in_choice = np.zeros(self.n_fields, dtype=bool)
             in_choice[[int(k) for k in key]] = True
             self._choice_masks[key] = in_choice
-        return self._kernel(
+        return self._kernel(  # the search's three outputs, not the kernel's fourth
             stacked,
             self._weight_norms,  # whole, so the kernel compiles for one array layout only
             np.asarray(input_norms, dtype=float),
@@ -666,7 +666,7 @@ class FusionART:
             self.match_tracking_step,
             bool(allow_perfect_mismatch),
             state_shared,
-        )
+        )[:3]
 
     @staticmethod
     def _sorted_walk(choice, untried, state_match, others_pass, tracked, perfect, vigilance):

@@ -101,6 +101,9 @@ def _search_rows(
     allow_perfect_mismatch,
     state_shared,  # every row has row 0's state overlap (the other rows' copies are unread)
 ):
+    """Each row's node (-1: none), its raised state vigilance, whether it stopped on a perfect
+    mismatch, and whether no node could resonate even at the row's own vigilance (then the
+    row's -1 owes nothing to match tracking)."""
     n_fields, rows, n = overlaps.shape
     # The uncommitted node's choice: |x^k ∧ 1| = |x^k| and |1| = d_k, summed as for any node.
     uncommitted_choice = 0.0
@@ -114,6 +117,7 @@ def _search_rows(
     nodes = np.empty(rows, dtype=np.int64)
     vigilance_out = np.empty(rows)
     mismatch_out = np.empty(rows, dtype=np.bool_)
+    none_could_out = np.empty(rows, dtype=np.bool_)
     choice = np.empty(n)
     state_term = np.empty(n)
     state_match = np.empty(n)
@@ -185,13 +189,14 @@ def _search_rows(
         node = -1
         mismatch = False
         done = False
+        none_could = False
         # The jumps without branches on the data: a search's nodes pass and fail in no pattern a
         # branch predictor learns, so each loop selects instead of branching (a 5-row Q lookup
         # on real states in turn took half the time; benchmarks/bench_search_rows.py). Choice
         # values and tracked vigilances are >= 0 and never -0.0 (each is 0.0 + non-negative
         # terms), so their IEEE bit patterns, read as int64, order as the values do, equal
         # exactly where the values are equal, and a maximum over them is the maximum value.
-        for _ in range(_MAX_JUMPS):
+        for jump in range(_MAX_JUMPS):
             # The best-scoring untried node that could still resonate (first index on ties).
             best_bits = -1
             for j in range(n):
@@ -201,6 +206,7 @@ def _search_rows(
                 best_bits = max(best_bits, choice_bits[j] if candidate[j] else -1)
             raised = -1
             if best_bits < 0:
+                none_could = jump == 0
                 for j in range(n):
                     raised = max(raised, tracked_bits[j] if untried[j] else -1)
                 if raised >= 0:
@@ -242,7 +248,8 @@ def _search_rows(
         nodes[b] = node
         vigilance_out[b] = vigilance
         mismatch_out[b] = mismatch
-    return nodes, vigilance_out, mismatch_out
+        none_could_out[b] = none_could
+    return nodes, vigilance_out, mismatch_out, none_could_out
 
 
 @jitable
