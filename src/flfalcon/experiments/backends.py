@@ -133,6 +133,26 @@ class _Batcher:
         self.last = time.monotonic()
 
 
+def _driven_env(env):
+    """The env the runner's loop steps: one of flfalcon's own envs without the wrappers that
+    only check calls, where ``gymnasium.make`` added nothing else; otherwise ``env`` itself.
+
+    ``OrderEnforcing`` and ``PassiveEnvChecker`` change nothing the agent sees, and the loop
+    calls ``reset`` before ``step`` and passes valid actions; skipping them saves 1.4 µs of a
+    Pursuit-Evasion step (docs/performance.md). Any other wrapper (a time limit, an observation
+    wrapper) may change what the agent sees, and an env from elsewhere keeps its checker.
+    """
+    import gymnasium as gym
+
+    passive = (gym.wrappers.OrderEnforcing, gym.wrappers.PassiveEnvChecker)
+    current = env
+    while isinstance(current, gym.Wrapper):
+        if not isinstance(current, passive):
+            return env
+        current = current.env
+    return current if type(current).__module__.startswith("flfalcon.envs.") else env
+
+
 def run_task(task: Task, report: Callable[[int], None] | None = None) -> TaskResult:
     """Train one system for one run and return its CSV; ``report(n)`` hears of trials done."""
     import gymnasium as gym
@@ -143,9 +163,10 @@ def run_task(task: Task, report: Callable[[int], None] | None = None) -> TaskRes
     cpu_started = time.process_time()
     env = gym.make(task.env_id, **task.env_kwargs)
     try:
-        agent = _make_agent(task.preset, env, task.agent_seed, task.overrides)
+        driven = _driven_env(env)
+        agent = _make_agent(task.preset, driven, task.agent_seed, task.overrides)
         batcher = _Batcher(report)
-        history = agent.learn(env, task.trials, callback=batcher, seed=task.env_seed)
+        history = agent.learn(driven, task.trials, callback=batcher, seed=task.env_seed)
         batcher.flush()
     finally:
         env.close()
