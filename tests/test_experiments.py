@@ -512,3 +512,26 @@ def test_atomic_write_gives_the_usual_file_permissions(tmp_path):
     assert target.read_text() == "a,b\n"
     if os.name == "posix":
         assert target.stat().st_mode & 0o777 == 0o666 & ~umask
+
+
+def test_a_run_steps_flfalcons_own_env_without_the_checking_wrappers_and_the_same_results(
+    monkeypatch,
+):
+    import gymnasium as gym
+
+    from flfalcon.experiments import backends
+
+    minefield = gym.make("flfalcon/Minefield-v0")
+    assert backends._driven_env(minefield) is minefield.unwrapped
+    # A time limit changes what the agent sees, and an env from elsewhere keeps its checker.
+    limited = gym.make("flfalcon/Minefield-v0", max_episode_steps=5)
+    assert backends._driven_env(limited) is limited
+    cartpole = gym.make("CartPole-v1")
+    assert backends._driven_env(cartpole) is cartpole
+    # The unwrapped env trains exactly as the wrapped one: the same run, byte for byte.
+    task = backends.Task(
+        "fl", 1, "fl-falcon-polarizedq", {}, "flfalcon/PursuitEvasion-v1", {}, 40, 7, 8
+    )
+    unwrapped = backends.run_task(task).csv
+    monkeypatch.setattr(backends, "_driven_env", lambda env: env)
+    assert backends.run_task(task).csv == unwrapped
