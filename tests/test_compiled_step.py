@@ -17,7 +17,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from flfalcon.agents import PRESETS, FalconAgent, falcon_step, make_agent
-from flfalcon.art import kernels
+from flfalcon.art import kernels, norm
 from flfalcon.experiments.storage import csv_text
 
 pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="numba is not installed")
@@ -292,9 +292,9 @@ def test_the_q_rows_check_vouches_only_for_rows_a_fresh_lookup_finds_again():
         overlap[: net.n_nodes] = net.field_overlap(0, x)
         weights, weight_norms, _, _ = net.node_arrays()
         alphas, gammas, sizes, _ = agent._network_parameters
-        fp, ip, norm = agent._step_floats, agent._step_ints, float(x.sum())
+        fp, ip, state_norm = agent._step_floats, agent._step_ints, float(norm(x))
 
-        parameters = (alphas, gammas, sizes, fp, ip, overlap, norm)
+        parameters = (alphas, gammas, sizes, fp, ip, overlap, state_norm)
         n = net.n_nodes
         _, nodes, none_could = falcon_step.q_values_step(weights, weight_norms, n, *parameters)
         node = int(rng.integers(n + 1))  # n: LEARN adds a node
@@ -309,11 +309,11 @@ def test_the_q_rows_check_vouches_only_for_rows_a_fresh_lookup_finds_again():
         column[size : size + n_actions] = rng.choice(grid, n_actions) * (rng.random() < 0.3)
         column[size + rng.integers(n_actions)] = 1.0
         for k, (start, stop) in enumerate(((0, size), (size, size + n_actions))):
-            weight_norms[k, node] = functools.reduce(lambda a, b: a + b, column[start:stop])
-        overlap[node] = np.minimum(column[:size], x).sum()
+            weight_norms[k, node] = norm(column[start:stop])
+        overlap[node] = kernels.node_field_overlap(weights, 0, size, node, x)
         n_after = max(n, node + 1)
         holds = falcon_step._q_rows_unchanged(
-            weights, weight_norms, alphas, gammas, fp, ip, overlap, norm, nodes, none_could,
+            weights, weight_norms, alphas, gammas, fp, ip, overlap, state_norm, nodes, none_could,
             node, before,
         )  # fmt: skip
         cases += 1
