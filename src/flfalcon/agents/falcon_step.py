@@ -154,7 +154,7 @@ def _q_node(weights, weight_norms, n, alphas, gammas, sizes, fp, ip, overlap, no
     """Q(s, a)'s resonating node: S, one-hot A, R = (1, 1); choice over S and A."""
     state_size = ip[I_STATE_SIZE]
     off = n < 0  # a run-time False: a literal would compile another search_rows (see NOTE)
-    stacked = np.empty((3, 1, n))
+    stacked = kernels.field_stack(1, n)
     # R = (1, 1) overlaps |w^3| fully; the search reads it only where ρ^3 > 0 (the paper's
     # lookup has ρ^3 = 0).
     reward_read = fp[F_Q_VIGILANCE_3] > 0.0
@@ -163,9 +163,9 @@ def _q_node(weights, weight_norms, n, alphas, gammas, sizes, fp, ip, overlap, no
         stacked[1, 0, j] = weights[state_size + action, j]
         if reward_read:
             stacked[2, 0, j] = weight_norms[REWARD, j]
-    input_norms = np.array([norm, 1.0, 2.0])
-    vigilances = np.array([fp[F_Q_VIGILANCE_1], fp[F_Q_VIGILANCE_2], fp[F_Q_VIGILANCE_3]])
-    in_choice = np.array([True, True, False])
+    input_norms = kernels.floats3(norm, 1.0, 2.0)
+    vigilances = kernels.floats3(fp[F_Q_VIGILANCE_1], fp[F_Q_VIGILANCE_2], fp[F_Q_VIGILANCE_3])
+    in_choice = kernels.flags3(True, True, False)
     nodes, _, _, _ = kernels.search_rows(
         stacked,
         weight_norms,
@@ -190,50 +190,9 @@ def _q_value(weights, node, fp, ip):
 
 
 @kernels.jitable
-def _q_all(weights, weight_norms, n, alphas, gammas, sizes, fp, ip, overlap, norm):
-    """Q(s, a) of every action, in one batched search whose rows share the state overlap;
-    returns (Q, each row's node, -1 for none; whether no node could resonate in the row)."""
-    n_actions = ip[I_N_ACTIONS]
-    state_size = ip[I_STATE_SIZE]
-    q = np.empty(n_actions)
-    if n == 0:
-        q[:] = fp[F_INITIAL_Q]
-        return q, np.full(n_actions, -1), np.ones(n_actions, dtype=np.bool_)
-    stacked = np.empty((3, n_actions, n))
-    for j in range(n):
-        stacked[0, 0, j] = overlap[j]  # the rows share it (the other rows' copies are unread)
-    reward_read = fp[F_Q_VIGILANCE_3] > 0.0  # as in _q_node
-    for a in range(n_actions):
-        for j in range(n):
-            stacked[1, a, j] = weights[state_size + a, j]
-        if reward_read:
-            for j in range(n):
-                stacked[2, a, j] = weight_norms[REWARD, j]
-    input_norms = np.array([norm, 1.0, 2.0])
-    vigilances = np.array([fp[F_Q_VIGILANCE_1], fp[F_Q_VIGILANCE_2], fp[F_Q_VIGILANCE_3]])
-    in_choice = np.array([True, True, False])
-    nodes, _, _, none_could = kernels.search_rows(
-        stacked,
-        weight_norms,
-        input_norms,
-        vigilances,
-        in_choice,
-        alphas,
-        gammas,
-        sizes,
-        fp[F_MATCH_TRACKING],
-        n < 0,  # False, at run time (see NOTE)
-        n_actions > 1,
-    )
-    for a in range(n_actions):
-        q[a] = _q_value(weights, nodes[a], fp, ip)
-    return q, nodes, none_could
-
-
-@kernels.jitable
 def _lookup_choice(state_overlap, state_norm, action_value, action_norm, alphas, gammas):
-    """A node's choice in one row of :func:`_q_all`'s lookup, summed as ``search_rows`` sums it:
-    0.0 + the state term, then the term of the row's action template value."""
+    """A node's choice in one row of the ``q_values_step`` lookup, summed as ``search_rows``
+    sums it: 0.0 + the state term, then the term of the row's action template value."""
     state_term = 0.0 + choice_term(state_overlap, state_norm, alphas[0], gammas[0])
     return state_term + choice_term(action_value, action_norm, alphas[1], gammas[1])
 
@@ -242,7 +201,7 @@ def _lookup_choice(state_overlap, state_norm, action_value, action_norm, alphas,
 def _q_rows_unchanged(
     weights, weight_norms, alphas, gammas, fp, ip, overlap, norm, nodes, none_could, node, before
 ):
-    """Whether every row of a :func:`_q_all` lookup made before LEARN finds the same node after.
+    """Whether every row of a ``q_values_step`` lookup made before LEARN finds the same node after.
 
     LEARN changed node J = ``node`` and no other. ``before`` holds what J was before it (its
     state overlap, |w_J^1|, |w_J^2|, then its action template), and is empty where LEARN added
@@ -336,59 +295,6 @@ def _field_norms_into(column, sizes_int, out_column):
         start += sizes_int[k]
 
 
-@kernels.jitable
-def _direct_code_access(
-    weights, weight_norms, n, alphas, gammas, sizes, fp, ip, state_overlap, state_norm, vigilance
-):
-    """Direct Code Access: S, A = all ones, R = (1, 0); returns (node, best action, ties).
-
-    The best action is the first maximum of w_J^2; ``ties`` counts the actions sharing it
-    (the caller draws among them). Node -1 (none resonated) gives action -1. ``vigilance`` is
-    the reward vigilance of performing.
-    """
-    if n == 0:
-        return -1, -1, 0
-    state_size = ip[I_STATE_SIZE]
-    n_actions = ip[I_N_ACTIONS]
-    reward_row = state_size + n_actions
-    stacked = np.empty((3, 1, n))
-    for j in range(n):
-        stacked[0, 0, j] = state_overlap[j]
-        stacked[1, 0, j] = weight_norms[ACTION, j]
-        stacked[2, 0, j] = weights[reward_row, j]
-    input_norms = np.array([state_norm, float(n_actions), 1.0])
-    vigilances = np.array([fp[F_STATE_VIGILANCE], fp[F_PERFORM_ACTION_VIGILANCE], vigilance])
-    state_only = ip[I_DCA_STATE_ONLY] != 0
-    in_choice = np.array([True, not state_only, not state_only])
-    nodes, _, _, _ = kernels.search_rows(
-        stacked,
-        weight_norms,
-        input_norms,
-        vigilances,
-        in_choice,
-        alphas,
-        gammas,
-        sizes,
-        fp[F_MATCH_TRACKING],
-        n < 0,  # False, at run time (see NOTE)
-        n < 0,
-    )
-    node = nodes[0]
-    if node < 0:
-        return -1, -1, 0
-    best = 0
-    top = weights[state_size, node]
-    for a in range(1, n_actions):
-        if weights[state_size + a, node] > top:
-            top = weights[state_size + a, node]
-            best = a
-    ties = 0
-    for a in range(n_actions):
-        if weights[state_size + a, node] == top:
-            ties += 1
-    return node, best, ties
-
-
 def _build(digest):
     """The step kernels; ``digest`` (of every compiled function they call) keys numba's cache.
 
@@ -398,10 +304,55 @@ def _build(digest):
     """
 
     def q_values(weights, weight_norms, n, alphas, gammas, sizes, fp, ip, overlap, norm):
-        """:func:`_q_all`: Q(s, ·) and the rows' nodes, for the agent's ``_q_all``;
-        observe_step reads Q(s', ·) so."""
+        """Q(s, a) of every action, in one batched search whose rows share the state overlap;
+        returns (Q, each row's node, -1 for none; whether no node could resonate in the row).
+
+        The agent's ``_q_all`` reads Q(s, ·) so, and observe_step Q(s', ·). The body is here,
+        not in a jitable of its own that this calls: numba optimizes every compiled library
+        again with all it links in, so each level of calls around the search adds a second or
+        so to the first compile (see docs/performance.md).
+        """
         _ = digest
-        return _q_all(weights, weight_norms, n, alphas, gammas, sizes, fp, ip, overlap, norm)
+        n_actions = ip[I_N_ACTIONS]
+        state_size = ip[I_STATE_SIZE]
+        q = kernels.floats(n_actions)
+        if n == 0:
+            nodes = kernels.integers(n_actions)
+            none_could = kernels.flags(n_actions)
+            for a in range(n_actions):
+                q[a] = fp[F_INITIAL_Q]
+                nodes[a] = -1
+                none_could[a] = True
+            return q, nodes, none_could
+        stacked = kernels.field_stack(n_actions, n)
+        for j in range(n):
+            stacked[0, 0, j] = overlap[j]  # the rows share it (the other rows' copies are unread)
+        reward_read = fp[F_Q_VIGILANCE_3] > 0.0  # as in _q_node
+        for a in range(n_actions):
+            for j in range(n):
+                stacked[1, a, j] = weights[state_size + a, j]
+            if reward_read:
+                for j in range(n):
+                    stacked[2, a, j] = weight_norms[REWARD, j]
+        input_norms = kernels.floats3(norm, 1.0, 2.0)
+        vigilances = kernels.floats3(fp[F_Q_VIGILANCE_1], fp[F_Q_VIGILANCE_2], fp[F_Q_VIGILANCE_3])
+        in_choice = kernels.flags3(True, True, False)
+        nodes, _, _, none_could = kernels.search_rows(
+            stacked,
+            weight_norms,
+            input_norms,
+            vigilances,
+            in_choice,
+            alphas,
+            gammas,
+            sizes,
+            fp[F_MATCH_TRACKING],
+            n < 0,  # False, at run time (see NOTE)
+            n_actions > 1,
+        )
+        for a in range(n_actions):
+            q[a] = _q_value(weights, nodes[a], fp, ip)
+        return q, nodes, none_could
 
     def observe_step(
         weights,
@@ -461,9 +412,9 @@ def _build(digest):
         reward_row = state_size + n_actions
 
         # 1. Q(s, a) and max_a' Q(s', a').
-        next_q = np.empty(0)
-        next_nodes = np.empty(0, dtype=np.int64)
-        next_none_could = np.empty(0, dtype=np.bool_)
+        next_q = kernels.floats(0)
+        next_nodes = kernels.integers(0)
+        next_none_could = kernels.flags(0)
         q = fp[F_INITIAL_Q]
         if known_q == known_q:  # not NaN
             q = known_q
@@ -528,29 +479,34 @@ def _build(digest):
 
         # 5. LEARN: S, one-hot A, R = (Q, 1 - Q); choice over all fields; (ρ^1, ρ^2, ρ^3).
         size = weights.shape[0]
-        inputs = np.zeros(size)
+        inputs = kernels.floats(size)
         for i in range(state_size):
             inputs[i] = x[i]
+        for a in range(n_actions):
+            inputs[state_size + a] = 0.0
         inputs[state_size + action] = 1.0
         inputs[reward_row] = q_new
         inputs[reward_row + 1] = 1.0 - q_new
-        sizes_int = np.array([state_size, n_actions, 2])
-        input_norms = np.empty(3)
+        sizes_int = kernels.integers(3)
+        sizes_int[0] = state_size
+        sizes_int[1] = n_actions
+        sizes_int[2] = 2
+        input_norms = kernels.floats(3)
         _field_norms_into(inputs, sizes_int, input_norms)
         node = -1
         perfect_mismatch = False
         if n > 0:
-            stacked = np.empty((3, 1, n))
+            stacked = kernels.field_stack(1, n)
             for j in range(n):
                 stacked[0, 0, j] = state_overlap[j]
                 stacked[1, 0, j] = weights[state_size + action, j]
                 reward_overlap = min(weights[reward_row, j], q_new)
                 reward_overlap += min(weights[reward_row + 1, j], 1.0 - q_new)
                 stacked[2, 0, j] = reward_overlap
-            vigilances = np.array(
-                [fp[F_STATE_VIGILANCE], fp[F_LEARN_ACTION_VIGILANCE], reward_vigilance]
+            vigilances = kernels.floats3(
+                fp[F_STATE_VIGILANCE], fp[F_LEARN_ACTION_VIGILANCE], reward_vigilance
             )
-            in_choice = np.array([True, True, True])
+            in_choice = kernels.flags3(True, True, True)
             nodes, _, mismatches, _ = kernels.search_rows(
                 stacked,
                 weight_norms,
@@ -568,9 +524,9 @@ def _build(digest):
             perfect_mismatch = mismatches[0]
         new_node = node < 0
         # What node J was before LEARN changes it, for the Q(s', ·) check of step 9.
-        before = np.empty(0)
+        before = kernels.floats(0)
         if not new_node and not terminated:
-            before = np.empty(3 + n_actions)
+            before = kernels.floats(3 + n_actions)
             before[0] = next_overlap[node]
             before[1] = weight_norms[0, node]
             before[2] = weight_norms[1, node]
@@ -604,10 +560,10 @@ def _build(digest):
             if ip[I_ASSIGN_REWARD_FIELD]:
                 weights[reward_row, node] = q_new
                 weights[reward_row + 1, node] = 1.0 - q_new
-            column = np.empty(size)
+            column = kernels.floats(size)
             for i in range(size):
                 column[i] = weights[i, node]
-            norms = np.empty(3)
+            norms = kernels.floats(3)
             _field_norms_into(column, sizes_int, norms)
             for k in range(3):
                 weight_norms[k, node] = norms[k]
@@ -653,7 +609,8 @@ def _build(digest):
             vigilance = perform_vigilance
             if vigilance != vigilance:  # NaN: performing uses the adapted ρ^3
                 vigilance = reward_vigilance
-            dca_node, dca_best, dca_ties = _direct_code_access(
+            # The module's compiled act_step, a global as q_values_step is.
+            dca_node, dca_best, dca_ties = act_step(
                 weights,
                 weight_norms,
                 n,
@@ -688,7 +645,7 @@ def _build(digest):
             next_q_holds,
         )
 
-    def act_step(
+    def direct_code_access(
         weights,
         weight_norms,
         n,
@@ -699,23 +656,59 @@ def _build(digest):
         ip,
         state_overlap,
         state_norm,
-        perform_reward_vigilance,
+        vigilance,
     ):
-        """Direct Code Access on a state (:func:`_direct_code_access`)."""
+        """Direct Code Access: S, A = all ones, R = (1, 0); returns (node, best action, ties).
+
+        The best action is the first maximum of w_J^2; ``ties`` counts the actions sharing it
+        (the caller draws among them). Node -1 (none resonated) gives action -1. ``vigilance``
+        is the reward vigilance of performing. The agent's act calls it on s, observe_step on
+        s'; the body is here for the reason :func:`q_values` gives.
+        """
         _ = digest
-        return _direct_code_access(
-            weights,
+        if n == 0:
+            return -1, -1, 0
+        state_size = ip[I_STATE_SIZE]
+        n_actions = ip[I_N_ACTIONS]
+        reward_row = state_size + n_actions
+        stacked = kernels.field_stack(1, n)
+        for j in range(n):
+            stacked[0, 0, j] = state_overlap[j]
+            stacked[1, 0, j] = weight_norms[ACTION, j]
+            stacked[2, 0, j] = weights[reward_row, j]
+        input_norms = kernels.floats3(state_norm, float(n_actions), 1.0)
+        vigilances = kernels.floats3(
+            fp[F_STATE_VIGILANCE], fp[F_PERFORM_ACTION_VIGILANCE], vigilance
+        )
+        state_only = ip[I_DCA_STATE_ONLY] != 0
+        in_choice = kernels.flags3(True, not state_only, not state_only)
+        nodes, _, _, _ = kernels.search_rows(
+            stacked,
             weight_norms,
-            n,
+            input_norms,
+            vigilances,
+            in_choice,
             alphas,
             gammas,
             sizes,
-            fp,
-            ip,
-            state_overlap,
-            state_norm,
-            perform_reward_vigilance,
+            fp[F_MATCH_TRACKING],
+            n < 0,  # False, at run time (see NOTE)
+            n < 0,
         )
+        node = nodes[0]
+        if node < 0:
+            return -1, -1, 0
+        best = 0
+        top = weights[state_size, node]
+        for a in range(1, n_actions):
+            if weights[state_size + a, node] > top:
+                top = weights[state_size + a, node]
+                best = a
+        ties = 0
+        for a in range(n_actions):
+            if weights[state_size + a, node] == top:
+                ties += 1
+        return node, best, ties
 
     def state_overlap_into(weights, n, start, stop, x, out):
         """|x ∧ w_j^1| of every node into the buffer ``out``; the state field is rows start:stop."""
@@ -725,7 +718,7 @@ def _build(digest):
     compile_ = kernels.compile_kernel
     return (
         compile_(observe_step),
-        compile_(act_step),
+        compile_(direct_code_access),
         compile_(q_values),
         compile_(state_overlap_into),
     )

@@ -84,6 +84,56 @@ def compile_kernel(function):
         return njit(cache=False, **options)(function)
 
 
+# The kernels allocate through these few functions. numba compiles its own implementation of
+# np.empty (and of np.zeros, np.full, np.ones, np.array) afresh for nearly every compiled
+# function that calls it, about a tenth of a second each at the first compile; through them it
+# compiles one per kind of array, once (docs/performance.md, the cold start).
+
+
+@jitable
+def floats(size):
+    """An uninitialized float64 array of ``size`` elements."""
+    return np.empty(size)
+
+
+@jitable
+def integers(size):
+    """An uninitialized int64 array of ``size`` elements."""
+    return np.empty(size, dtype=np.int64)
+
+
+@jitable
+def flags(size):
+    """An uninitialized bool array of ``size`` elements."""
+    return np.empty(size, dtype=np.bool_)
+
+
+@jitable
+def floats3(a, b, c):
+    """The float64 array [a, b, c] (one value per field), without a list."""
+    out = floats(3)
+    out[0] = a
+    out[1] = b
+    out[2] = c
+    return out
+
+
+@jitable
+def flags3(a, b, c):
+    """The bool array [a, b, c] (one flag per field), without a list."""
+    out = flags(3)
+    out[0] = a
+    out[1] = b
+    out[2] = c
+    return out
+
+
+@jitable
+def field_stack(rows, n):
+    """An uninitialized (3, rows, n) float64 array: a search's overlaps, field by row by node."""
+    return np.empty((3, rows, n))
+
+
 # After this many failed jumps a search sorts the rest of its candidates.
 _MAX_JUMPS = 8
 
@@ -112,22 +162,22 @@ def _search_rows(
             uncommitted_choice = uncommitted_choice + contributions[k] * input_norms[k] / (
                 choice_parameters[k] + field_sizes[k]
             )
-    # Every row writes its entry of the outputs. (np.empty throughout: np.full and np.zeros
-    # each cost a tenth of a second of first compile.)
-    nodes = np.empty(rows, dtype=np.int64)
-    vigilance_out = np.empty(rows)
-    mismatch_out = np.empty(rows, dtype=np.bool_)
-    none_could_out = np.empty(rows, dtype=np.bool_)
-    choice = np.empty(n)
-    state_term = np.empty(n)
-    state_match = np.empty(n)
-    passes = np.empty(n, dtype=np.bool_)
-    untried = np.empty(n, dtype=np.bool_)
-    candidate = np.empty(n, dtype=np.bool_)
-    tracked = np.empty(n)  # min(m_j + ψ, 1): the state vigilance node j raises when it fails
+    # Every row writes its entry of the outputs. (Uninitialized arrays throughout: np.full and
+    # np.zeros each cost a tenth of a second of first compile.)
+    nodes = integers(rows)
+    vigilance_out = floats(rows)
+    mismatch_out = flags(rows)
+    none_could_out = flags(rows)
+    choice = floats(n)
+    state_term = floats(n)
+    state_match = floats(n)
+    passes = flags(n)
+    untried = flags(n)
+    candidate = flags(n)
+    tracked = floats(n)  # min(m_j + ψ, 1): the state vigilance node j raises when it fails
     choice_bits = choice.view(np.int64)
     tracked_bits = tracked.view(np.int64)
-    raised_value = np.empty(1, dtype=np.int64)
+    raised_value = integers(1)
     raised_float = raised_value.view(np.float64)
     for b in range(rows):
         # Choice, match and the static vigilance checks, field by field: each loop runs over
@@ -262,13 +312,13 @@ def _descending(values, selected):
     m = 0
     for j in range(selected.size):
         m += selected[j]
-    order = np.empty(m, dtype=np.int64)
+    order = integers(m)
     k = 0
     for j in range(selected.size):
         if selected[j]:
             order[k] = j
             k += 1
-    spare = np.empty(m, dtype=np.int64)
+    spare = integers(m)
     width = 1
     while width < m:
         for low in range(0, m, 2 * width):
@@ -298,7 +348,7 @@ def _descending(values, selected):
 
 def _field_overlap(weights, start, stop, n, x):
     """|x ∧ w_j| of one field for nodes 0..n-1 of a feature-major array, summed in order."""
-    out = np.empty(n)
+    out = floats(n)
     field_overlap_into(weights, start, stop, n, x, out)
     return out
 
