@@ -293,6 +293,50 @@ def test_red_follows_the_reference_rule_on_random_missions():
     assert checked > 1000
 
 
+@pytest.mark.parametrize(
+    ("size", "areas"),
+    [(16, AREAS), (9, ((0, 0, 2, 2), (4, 3, 3, 2)))],
+    ids=["default", "9x9"],
+)
+def test_red_steps_as_the_reference_rule_from_every_cell_towards_every_cell(size, areas):
+    """Every (Red, Blue) pair, Red outside the safe areas: the env's step (which takes the
+    step along Blue's offset where Red may) against the rule worked out from coordinates."""
+    env = PursuitEvasionV1Env(size=size, min_start_range=2, safe_areas=areas)
+    cells = [(x, y) for y in range(size) for x in range(size)]
+    index = {cell: cell[1] * size + cell[0] for cell in cells}
+    blocked = 0  # pairs whose step along Blue's offset lands in a safe area
+    for red in cells:
+        if in_areas(red, areas):
+            continue
+        for blue in cells:
+            if blue == red:
+                continue
+            towards = (red[0] + np.sign(blue[0] - red[0]), red[1] + np.sign(blue[1] - red[1]))
+            blocked += in_areas(towards, areas)
+            want = reference_red_step(red, blue, areas, size)
+            assert env._xy[env._red_step(index[red], index[blue])] == want, (red, blue)
+    assert blocked > 100  # the rule's own search, not only the straight step, was checked
+
+
+def test_observations_match_the_reference_in_random_states():
+    """Random (Blue, Red, sheltered steps) states, Blue inside the safe areas too."""
+    env = PursuitEvasionV1Env()
+    env.reset(seed=0)
+    rng = np.random.default_rng(3)
+    cells = [(x, y) for y in range(16) for x in range(16)]
+    inside = 0
+    for _ in range(3000):
+        blue, red = (cells[i] for i in rng.choice(len(cells), 2, replace=False))
+        if in_areas(red, AREAS):
+            continue
+        count = int(rng.integers(0, 5)) if in_areas(blue, AREAS) else 0
+        inside += in_areas(blue, AREAS)
+        obs = env._observation(blue[1] * 16 + blue[0], red[1] * 16 + red[0], count)
+        want = reference_observation(blue, red, count)
+        np.testing.assert_allclose(obs, want, rtol=1e-6, err_msg=str((blue, red, count)))
+    assert inside > 50
+
+
 # --------------------------------------------------------------------------- the endings
 
 

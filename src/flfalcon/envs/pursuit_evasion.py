@@ -397,6 +397,7 @@ class PursuitEvasionEnv(gym.Env):
         self._shelter_bearing: tuple[list[int], ...] = ()  # per area, per cell: 0..8
         self._shelter_range: tuple[list[int], ...] = ()  # per area, per cell
         self._red_moves: list[list[tuple[int, int, int]]] = []  # per cell: (cell, x, y)
+        self._blue_steps: list[list[tuple[int, bool, int, int]]] = []  # see _set_areas
         self._set_areas(self._default_areas)
 
         # Mission state.
@@ -545,6 +546,16 @@ class PursuitEvasionEnv(gym.Env):
     def _red_step(self, red: int, blue: int) -> int:
         """Red's deterministic pursuit step towards ``blue`` (see the class docstring)."""
         bx, by = self._xy[blue]
+        rx, ry = self._xy[red]
+        if red != blue:
+            # The step along the signs of Blue's offset shrinks each nonzero offset by one and
+            # leaves a zero one at zero; every other step leaves one offset larger, the other
+            # no smaller, so it is the one smallest (Chebyshev, squared Euclid) of all nine:
+            # where Red may take it, the loop below would end there too. (It lies between Red
+            # and Blue, so on the arena.)
+            toward = self._next_cell[red * 8 + sector(bx - rx, by - ry)]
+            if self._area_of[toward] < 0:
+                return toward
         best, best_key = red, None
         for cell, x, y in self._red_moves[red]:  # N..NW, then standing still
             dx, dy = x - bx, y - by
@@ -591,19 +602,9 @@ class PursuitEvasionEnv(gym.Env):
         """The moves (0..7) from ``blue`` that are on the arena and safe from this step's touch
         by Red at ``(rx, ry)``: into a safe area without overstaying, or to range >= 2 from Red."""
         can_shelter = count < self.max_shelter_steps
-        next_cell, area_of, xy = self._next_cell, self._area_of, self._xy
-        base = blue * 8
         moves = []
-        for d in range(8):
-            cell = next_cell[base + d]
-            if cell < 0:
-                continue
-            if area_of[cell] >= 0:
-                safe = can_shelter
-            else:
-                x, y = xy[cell]
-                safe = abs(x - rx) >= 2 or abs(y - ry) >= 2
-            if safe:
+        for d, sheltered, x, y in self._blue_steps[blue]:
+            if can_shelter if sheltered else (abs(x - rx) >= 2 or abs(y - ry) >= 2):
                 moves.append(d)
         return moves
 
@@ -664,6 +665,15 @@ class PursuitEvasionEnv(gym.Env):
         self._outside = [c for c in range(n_cells) if self._area_of[c] < 0]
         self._shelter_bearing = tuple(bearings)
         self._shelter_range = tuple(ranges)
+        # Per cell: Blue's moves on the arena, as (direction, into a safe area, x, y).
+        self._blue_steps = []
+        for cell in range(n_cells):
+            steps = []
+            for d in range(8):
+                c = self._next_cell[cell * 8 + d]
+                if c >= 0:
+                    steps.append((d, self._area_of[c] >= 0, *self._xy[c]))
+            self._blue_steps.append(steps)
         self._red_moves = []
         for cell in range(n_cells):
             moves = []

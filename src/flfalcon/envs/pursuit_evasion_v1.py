@@ -366,6 +366,17 @@ class PursuitEvasionV1Env(PursuitEvasionEnv):
         blue_index, red_index = np.nonzero((spread >= self.min_start_range) & blue_leads)
         self._start_blue = outside[blue_index].tolist()
         self._start_red = outside[red_index].tolist()
+        # Per cell: the components that depend on Blue's cell alone (the shelter bearings and
+        # ranges), the rest 0.0; _observation starts from a copy.
+        self._blue_components = []
+        for cell in range(self.size * self.size):
+            values = [0.0] * OBSERVATION_SIZE
+            for a in (0, 1):
+                values[SHELTER_BEARING_SLICES[a].start + self._shelter_bearing[a][cell]] = 1.0
+                values[SHELTER_RANGE_SLICE.start + a] = (
+                    self._shelter_range[a][cell] * self._range_scale
+                )
+            self._blue_components.append(values)
 
     def _draw_starts(self, blue: int | None, red: int | None) -> tuple[int, int]:
         """A legal start drawn uniformly; a given cell restricts it to the starts that hold it."""
@@ -393,7 +404,7 @@ class PursuitEvasionV1Env(PursuitEvasionEnv):
 
     def _observation(self, blue: int, red: int, count: int) -> np.ndarray:
         """The SA attributes of Blue at ``blue``, Red at ``red``, ``count`` steps sheltered."""
-        values = [0.0] * OBSERVATION_SIZE
+        values = self._blue_components[blue][:]
         bx, by = self._xy[blue]
         rx, ry = self._xy[red]
         bearing = sector(rx - bx, ry - by)
@@ -401,9 +412,7 @@ class PursuitEvasionV1Env(PursuitEvasionEnv):
         values[ENEMY_RANGE_INDEX] = max(abs(rx - bx), abs(ry - by)) * self._range_scale
         cap = SHELTER_LEAD_CAP
         for a in (0, 1):
-            bearings, ranges = self._shelter_bearing[a], self._shelter_range[a]
-            values[SHELTER_BEARING_SLICES[a].start + bearings[blue]] = 1.0
-            values[SHELTER_RANGE_SLICE.start + a] = ranges[blue] * self._range_scale
+            ranges = self._shelter_range[a]
             lead = min(max(ranges[red] - ranges[blue], -cap), cap)
             values[SHELTER_LEAD_SLICE.start + a] = (lead + cap) / (2 * cap)
         values[ESCAPE_ROUTES_INDEX] = len(self._escape_moves(blue, rx, ry, count)) / 8
