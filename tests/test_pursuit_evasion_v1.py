@@ -632,6 +632,30 @@ def test_given_safe_areas_hold_for_that_trial_only_with_their_own_legal_starts()
     assert env.safe_areas == AREAS and len(env.legal_starts) == 37_446
 
 
+def test_an_env_built_like_another_shares_its_tables_and_one_built_otherwise_does_not():
+    first = PursuitEvasionV1Env()
+    other_areas = ((0, 0, 2, 2), (13, 13, 3, 3))
+    other = PursuitEvasionV1Env(safe_areas=other_areas)
+    again = PursuitEvasionV1Env()
+    assert again._red_moves is first._red_moves and again._next_cell is first._next_cell
+    assert other._red_moves is not first._red_moves and other._next_cell is first._next_cell
+    smaller = PursuitEvasionV1Env(size=9, min_start_range=2)
+    assert smaller._next_cell is not first._next_cell
+    for env, areas in ((again, AREAS), (other, other_areas), (first, AREAS)):
+        obs, info = env.reset(seed=4)
+        assert is_legal_start(info["blue"], info["red"], areas)
+        want = reference_observation(info["blue"], info["red"], 0, areas)
+        np.testing.assert_allclose(obs, want, rtol=1e-6)
+    # A reset's own safe areas, then the env's defaults again.
+    obs, info = first.reset(seed=1, options={"safe_areas": other_areas})
+    np.testing.assert_allclose(
+        obs, reference_observation(info["blue"], info["red"], 0, other_areas)
+    )
+    assert first._red_moves is other._red_moves
+    first.reset(seed=1)
+    assert first._red_moves is again._red_moves and len(first.legal_starts) == 37_446
+
+
 # --------------------------------------------------------------------------- constraint 1
 
 

@@ -93,6 +93,13 @@ OUTCOMES = ("success", "eliminated", "overstayed")
 
 _OPTION_KEYS = frozenset({"blue", "red", "safe_areas"})
 
+# Tables an env builds from its size and its safe areas, kept for the next env built alike: the
+# runner makes a new env for every run, and building them took about 25 ms, where a whole
+# 500-trial run of a FALCON agent takes about a second. They are read, never written, once
+# made. Keyed by what they are made from.
+_SHARED_TABLES: dict[tuple, dict[str, Any]] = {}
+_MAX_SHARED_TABLES = 32  # layouts; a reset's own safe areas add one each
+
 
 def default_safe_areas(size: int) -> tuple[tuple[int, int, int, int], ...]:
     """The two default safe areas on a ``size`` x ``size`` arena, as ``(x, y, width, height)``.
@@ -363,32 +370,7 @@ class PursuitEvasionEnv(gym.Env):
         self.action_space = spaces.Discrete(N_ACTIONS)
 
         # Geometry tables, indexed by cell (= y * size + x) or cell * 8 + direction.
-        n_cells = size * size
-        self._xy: list[tuple[int, int]] = [(c % size, c // size) for c in range(n_cells)]
-        self._next_cell: list[int] = []  # the cell one step along the direction, -1 if off
-        for x, y in self._xy:
-            for dx, dy in COMPASS_STEPS:
-                nx, ny = x + dx, y + dy
-                self._next_cell.append(ny * size + nx if 0 <= nx < size and 0 <= ny < size else -1)
-        self._masks: list[np.ndarray] = []  # per cell, read-only
-        for cell in range(n_cells):
-            mask = np.array([self._next_cell[cell * 8 + d] >= 0 for d in range(8)])
-            mask.flags.writeable = False
-            self._masks.append(mask)
-        # Per cell * 8 + direction: the steps straight along the direction before the edge.
-        self._flight_room: list[int] = []
-        for x, y in self._xy:
-            for dx, dy in COMPASS_STEPS:
-                room = []
-                if dx:
-                    room.append(size - 1 - x if dx > 0 else x)
-                if dy:
-                    room.append(size - 1 - y if dy > 0 else y)
-                self._flight_room.append(min(room))
-        self._run_room = [min(room, RUN_ROOM_CAP) / RUN_ROOM_CAP for room in self._flight_room]
-        self._range_scale = 1.0 / (size - 1)
-        self._reward_by_range = [d / (1.0 + d) for d in range(size)]
-        self._shelter_reward = size / (1.0 + size)
+        self._share(("arena", size), self._ARENA_TABLES, self._build_arena)
 
         # Safe-area tables, set by _set_areas().
         self._areas: tuple[tuple[int, int, int, int], ...] = ()
@@ -639,12 +621,82 @@ class PursuitEvasionEnv(gym.Env):
             )
         return far[int(rng.integers(len(far)))]
 
+    # ------------------------------------------------------------------ tables
+
+    #: What :meth:`_build_arena` and :meth:`_build_layout` make, by attribute name.
+    _ARENA_TABLES = (
+        "_xy",
+        "_next_cell",
+        "_masks",
+        "_flight_room",
+        "_run_room",
+        "_range_scale",
+        "_reward_by_range",
+        "_shelter_reward",
+    )
+    _LAYOUT_TABLES = (
+        "_area_of",
+        "_outside",
+        "_shelter_bearing",
+        "_shelter_range",
+        "_blue_steps",
+        "_red_moves",
+    )
+
+    def _share(self, key: tuple, names: tuple[str, ...], build) -> None:
+        """Set the tables ``names``: those of an env built alike (``key``), or ``build()``'s."""
+        key = (type(self), *key)
+        tables = _SHARED_TABLES.get(key)
+        if tables is None:
+            build()
+            if len(_SHARED_TABLES) >= _MAX_SHARED_TABLES:
+                _SHARED_TABLES.clear()
+            _SHARED_TABLES[key] = {name: getattr(self, name) for name in names}
+        else:
+            self.__dict__.update(tables)
+
+    def _build_arena(self) -> None:
+        """The geometry tables of the arena: cells, moves, action masks, flight room."""
+        size = self.size
+        n_cells = size * size
+        self._xy: list[tuple[int, int]] = [(c % size, c // size) for c in range(n_cells)]
+        self._next_cell: list[int] = []  # the cell one step along the direction, -1 if off
+        for x, y in self._xy:
+            for dx, dy in COMPASS_STEPS:
+                nx, ny = x + dx, y + dy
+                self._next_cell.append(ny * size + nx if 0 <= nx < size and 0 <= ny < size else -1)
+        self._masks: list[np.ndarray] = []  # per cell, read-only
+        for cell in range(n_cells):
+            mask = np.array([self._next_cell[cell * 8 + d] >= 0 for d in range(8)])
+            mask.flags.writeable = False
+            self._masks.append(mask)
+        # Per cell * 8 + direction: the steps straight along the direction before the edge.
+        self._flight_room: list[int] = []
+        for x, y in self._xy:
+            for dx, dy in COMPASS_STEPS:
+                room = []
+                if dx:
+                    room.append(size - 1 - x if dx > 0 else x)
+                if dy:
+                    room.append(size - 1 - y if dy > 0 else y)
+                self._flight_room.append(min(room))
+        self._run_room = [min(room, RUN_ROOM_CAP) / RUN_ROOM_CAP for room in self._flight_room]
+        self._range_scale = 1.0 / (size - 1)
+        self._reward_by_range = [d / (1.0 + d) for d in range(size)]
+        self._shelter_reward = size / (1.0 + size)
+
     def _set_areas(self, areas: tuple[tuple[int, int, int, int], ...]) -> None:
         if areas == self._areas:
             return
+        self._areas = areas
+        key = ("layout", self.size, self.min_start_range, areas)
+        self._share(key, self._LAYOUT_TABLES, self._build_layout)
+
+    def _build_layout(self) -> None:
+        """The tables of the safe areas in use (``self._areas``)."""
+        areas = self._areas
         size = self.size
         n_cells = size * size
-        self._areas = areas
         self._area_of = [-1] * n_cells
         bearings: list[list[int]] = []
         ranges: list[list[int]] = []

@@ -353,10 +353,15 @@ class PursuitEvasionV1Env(PursuitEvasionEnv):
 
     # ------------------------------------------------------------------ starts
 
-    def _set_areas(self, areas: tuple[tuple[int, int, int, int], ...]) -> None:
-        if areas == self._areas:
-            return
-        super()._set_areas(areas)
+    _LAYOUT_TABLES = (
+        *v0.PursuitEvasionEnv._LAYOUT_TABLES,
+        "_start_blue",
+        "_start_red",
+        "_blue_components",
+    )
+
+    def _build_layout(self) -> None:
+        super()._build_layout()
         # The legal starts of this layout, ordered by Blue's cell, then Red's.
         xy = np.array(self._xy)
         outside = np.array(self._outside)
