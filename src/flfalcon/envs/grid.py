@@ -11,10 +11,24 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.error import ResetNeeded
 
+from flfalcon.envs.rendering import COMPASS_STEPS
+
 #: The largest ``size`` of a grid environment [choice]: the geometry tables cost about 2 kB a
 #: cell, so a 256 x 256 minefield builds in ~3 s and a 1,024 x 1,024 one took a minute and
 #: 2 GB (docs/reliability.md); the 100,000 a tampered model file asked for would need 20 TB.
 MAX_GRID_SIZE = 256
+
+
+def cell_tables(size: int) -> tuple[list[tuple[int, int]], list[int]]:
+    """The geometry a grid env indexes by: the ``(x, y)`` of every cell (= y * size + x), and
+    the cell one step along each compass direction (at cell * 8 + direction), -1 off the grid."""
+    xy = [(c % size, c // size) for c in range(size * size)]
+    next_cell = []
+    for x, y in xy:
+        for dx, dy in COMPASS_STEPS:
+            nx, ny = x + dx, y + dy
+            next_cell.append(ny * size + nx if 0 <= nx < size and 0 <= ny < size else -1)
+    return xy, next_cell
 
 
 def is_int(value: Any) -> bool:

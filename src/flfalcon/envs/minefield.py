@@ -12,6 +12,7 @@ from gymnasium.error import ResetNeeded
 
 from flfalcon.envs.grid import (
     MAX_GRID_SIZE,
+    cell_tables,
     check_render_mode,
     coerce_action,
     is_int,
@@ -22,7 +23,6 @@ from flfalcon.envs.grid import (
 from flfalcon.envs.rendering import (
     COMPASS_ARROWS,
     COMPASS_NAMES,
-    COMPASS_STEPS,
     blank_canvas,
     draw_arrow,
     draw_cross,
@@ -249,12 +249,7 @@ class MinefieldEnv(gym.Env):
         self.action_space = spaces.Discrete(N_ACTIONS)
 
         # Geometry tables, indexed by cell * 8 + direction with cell = y * size + x.
-        self._xy: list[tuple[int, int]] = [(c % size, c // size) for c in range(n_cells)]
-        self._next_cell: list[int] = []  # the cell one step along the direction, -1 if off
-        for x, y in self._xy:
-            for dx, dy in COMPASS_STEPS:
-                nx, ny = x + dx, y + dy
-                self._next_cell.append(ny * size + nx if 0 <= nx < size and 0 <= ny < size else -1)
+        self._xy, self._next_cell = cell_tables(size)  # _next_cell: -1 off the grid
         self._masks: list[np.ndarray] = []  # per cell * 8 + heading, read-only
         self._dead_end: list[bool] = []
         for cell in range(n_cells):

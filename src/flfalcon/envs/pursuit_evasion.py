@@ -11,6 +11,7 @@ from gymnasium.error import ResetNeeded
 
 from flfalcon.envs.grid import (
     MAX_GRID_SIZE,
+    cell_tables,
     check_render_mode,
     coerce_action,
     is_int,
@@ -659,12 +660,7 @@ class PursuitEvasionEnv(gym.Env):
         """The geometry tables of the arena: cells, moves, action masks, flight room."""
         size = self.size
         n_cells = size * size
-        self._xy: list[tuple[int, int]] = [(c % size, c // size) for c in range(n_cells)]
-        self._next_cell: list[int] = []  # the cell one step along the direction, -1 if off
-        for x, y in self._xy:
-            for dx, dy in COMPASS_STEPS:
-                nx, ny = x + dx, y + dy
-                self._next_cell.append(ny * size + nx if 0 <= nx < size and 0 <= ny < size else -1)
+        self._xy, self._next_cell = cell_tables(size)  # _next_cell: -1 off the arena
         self._masks: list[np.ndarray] = []  # per cell, read-only
         for cell in range(n_cells):
             mask = np.array([self._next_cell[cell * 8 + d] >= 0 for d in range(8)])
@@ -717,23 +713,22 @@ class PursuitEvasionEnv(gym.Env):
         self._outside = [c for c in range(n_cells) if self._area_of[c] < 0]
         self._shelter_bearing = tuple(bearings)
         self._shelter_range = tuple(ranges)
-        # Per cell: Blue's moves on the arena, as (direction, into a safe area, x, y).
+        # Per cell: Blue's moves on the arena, as (direction, into a safe area, x, y), and
+        # Red's, which never enter a safe area, as (cell, x, y).
         self._blue_steps = []
-        for cell in range(n_cells):
-            steps = []
-            for d in range(8):
-                c = self._next_cell[cell * 8 + d]
-                if c >= 0:
-                    steps.append((d, self._area_of[c] >= 0, *self._xy[c]))
-            self._blue_steps.append(steps)
         self._red_moves = []
         for cell in range(n_cells):
-            moves = []
+            steps, moves = [], []
             for d in range(8):
                 c = self._next_cell[cell * 8 + d]
-                if c >= 0 and self._area_of[c] < 0:
+                if c < 0:
+                    continue
+                sheltered = self._area_of[c] >= 0
+                steps.append((d, sheltered, *self._xy[c]))
+                if not sheltered:
                     moves.append((c, *self._xy[c]))
             moves.append((cell, *self._xy[cell]))  # standing still, last
+            self._blue_steps.append(steps)
             self._red_moves.append(moves)
 
     # ------------------------------------------------------------------ validation
