@@ -290,6 +290,35 @@ def test_every_system_sees_the_same_layout_in_run_k(reference):
     assert not np.array_equal(a["steps"], b["steps"])
 
 
+def test_the_runs_that_compile_nothing_follow_the_first_falcon_run():
+    # While the first worker compiles the step kernels, the others run Monte-Carlo and
+    # Q-learning; then the FALCON runs follow, slowest system first.
+    from flfalcon.experiments.runner import TaskPlan
+
+    systems = ("fl-falcon-polarizedq", "q-learning", "td-falcon", "monte-carlo")
+    experiment = tiny(runs=3, systems=systems)
+    order = [t.key for t in TaskPlan(experiment, set())]
+    assert order[:7] == [("td-falcon", 1)] + [("q-learning", k) for k in (1, 2, 3)] + [
+        ("monte-carlo", k) for k in (1, 2, 3)
+    ]
+    assert order[7:] == [("td-falcon", 2), ("td-falcon", 3)] + [
+        ("fl-falcon-polarizedq", k) for k in (1, 2, 3)
+    ]
+    # Resumed: the complete runs are left out, and the first run left leads.
+    done = {("td-falcon", 1), ("td-falcon", 2), ("q-learning", 2)}
+    plan = TaskPlan(experiment, done)
+    order = [t.key for t in plan]
+    assert len(order) == len(plan) == 9
+    assert order[:5] == [("td-falcon", 3), ("q-learning", 1), ("q-learning", 3)] + [
+        ("monte-carlo", k) for k in (1, 2)
+    ]
+    # Without a FALCON system first, the order is slowest first throughout.
+    cheap = tiny(runs=2, systems=("monte-carlo", "q-learning"))
+    assert [t.key for t in TaskPlan(cheap, set())] == [
+        ("q-learning", 1), ("q-learning", 2), ("monte-carlo", 1), ("monte-carlo", 2)
+    ]  # fmt: skip
+
+
 def test_ray_gives_the_same_bytes_as_the_local_pool(reference, tmp_path):
     ray = pytest.importorskip("ray", reason="Ray is not installed (pip install 'flfalcon[ray]')")
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="error")

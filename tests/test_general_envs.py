@@ -19,7 +19,7 @@ from flfalcon.agents.encoding import ObservationEncoder
 from flfalcon.agents.falcon import FalconAgent
 from flfalcon.agents.presets import GENERIC_DEFAULTS, GENERIC_Q_LEARNING_DEFAULTS, generic_defaults
 from flfalcon.agents.rewards import RewardScaler, find_reward_range
-from flfalcon.art import FusionART, kernels
+from flfalcon.art import FusionART, kernels, norm
 from flfalcon.rules import (
     mapped_q_update,
     reward_map,
@@ -224,6 +224,11 @@ def test_the_compiled_box_encoding_is_the_numpy_one_bit_for_bit(values, dtype, s
         return
     state, want = compiled.encode(obs), reference.encode(obs)
     assert state.dtype == want.dtype and state.tobytes() == want.tobytes()
+    # The norm the compiled pass sums as it goes is equations.norm's, bit for bit.
+    with_norm, total = compiled.encode_with_norm(obs)
+    want_total = reference.encode_with_norm(obs)[1]
+    assert with_norm.tobytes() == want.tobytes()
+    assert type(total) is float and total.hex() == float(norm(want)).hex() == want_total.hex()
 
 
 @pytest.mark.parametrize("dtype", [">f4", ">f8", np.float16, np.int64])

@@ -276,7 +276,7 @@ class Agent:
     # -- shared
     def random_valid_action(self, mask: np.ndarray) -> int:
         """A uniformly random valid action index; every action if none is valid."""
-        valid = np.flatnonzero(mask)
+        valid = mask.nonzero()[0]  # flatnonzero's indices for a 1-D mask, without its ravel
         if valid.size == 0:
             valid = np.arange(self.n_actions)
         return int(valid[self.rng.integers(valid.size)])

@@ -39,6 +39,7 @@ import gymnasium as gym
 import numpy as np
 
 from flfalcon.art import kernels
+from flfalcon.art.equations import left_to_right_sum, norm
 
 __all__ = ["HUGE_BOUND", "ObservationEncoder", "observation_key"]
 
@@ -70,8 +71,9 @@ def observation_key(obs) -> tuple | None:
 def _scale_box_into(values, low, high, span, order, n_continuous, state) -> bool:
     """:meth:`ObservationEncoder.encode` of a bounded Box, in one compiled pass.
 
-    Fills ``state`` with ``(c, 1 - c, h)`` from the flat ``values`` and returns True; returns
-    False, leaving ``state`` unfinished, when a value is outside its bounds or NaN, so that the
+    Fills ``state`` with ``(c, 1 - c, h)`` from the flat ``values`` and returns its norm |state|
+    (summed as :func:`~flfalcon.art.equations.norm` sums it, so the same bits); returns -1.0,
+    leaving ``state`` unfinished, when a value is outside its bounds or NaN, so that the
     numpy path can raise with its message. Each value is widened to float64 as ``astype(float)``
     widens it and goes through the same two operations, ``(v - low) / span`` then ``1 - c``, so
     the state is bit for bit the numpy path's (``tests/test_general_envs.py`` holds it there).
@@ -79,7 +81,7 @@ def _scale_box_into(values, low, high, span, order, n_continuous, state) -> bool
     for i in range(values.size):
         value = float(values[i])
         if not (value >= low[i] and value <= high[i]):  # NaN fails both
-            return False
+            return -1.0
     for k in range(order.size):
         i = order[k]
         scaled = (float(values[i]) - low[i]) / span[i]
@@ -88,7 +90,7 @@ def _scale_box_into(values, low, high, span, order, n_continuous, state) -> bool
             state[n_continuous + k] = 1.0 - scaled
         else:  # a one-hot component, after the continuous ones and their complements
             state[n_continuous + k] = scaled
-    return True
+    return left_to_right_sum(state, 0, state.size)
 
 
 # Encoding a new observation was about six numpy calls, 5 µs for Pursuit-Evasion's 34 values,
@@ -356,6 +358,20 @@ class ObservationEncoder:
 
     def encode(self, obs) -> np.ndarray:
         """The state vector of one observation; a bad observation raises ``ValueError``."""
+        compiled = self._encode_compiled(obs)
+        return compiled[0] if compiled is not None else self._encode_numpy(obs)
+
+    def encode_with_norm(self, obs) -> tuple[np.ndarray, float]:
+        """:meth:`encode` and the state's norm |x| (:func:`~flfalcon.art.equations.norm`),
+        which the compiled pass sums as it goes (3 µs of a Pursuit-Evasion step otherwise)."""
+        compiled = self._encode_compiled(obs)
+        if compiled is not None:
+            return compiled
+        state = self._encode_numpy(obs)
+        return state, float(norm(state))
+
+    def _encode_compiled(self, obs) -> tuple[np.ndarray, float] | None:
+        """(state, |state|) from the compiled pass, or None where the numpy path must run."""
         if (
             self._compiled
             and type(obs) is np.ndarray
@@ -365,8 +381,14 @@ class ObservationEncoder:
             state = np.empty(self.size)
             flat = obs if obs.ndim == 1 else obs.ravel()
             n = self.continuous.size
-            if scale_box_into(flat, self.low, self.high, self.span, self._order, n, state):
-                return state
+            total = scale_box_into(flat, self.low, self.high, self.span, self._order, n, state)
+            if total >= 0.0:
+                return state, total
+        return None
+
+    def _encode_numpy(self, obs) -> np.ndarray:
+        """:meth:`encode` in numpy: the reference, and every observation the compiled pass
+        does not take."""
         values = self._read(obs)
         if self.running.size:
             values = self._running_bounds(values)

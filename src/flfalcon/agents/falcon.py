@@ -38,7 +38,7 @@ from flfalcon.agents.base import (
 from flfalcon.agents.config import FalconConfig
 from flfalcon.agents.encoding import ObservationEncoder, observation_key
 from flfalcon.agents.rewards import RewardScaler
-from flfalcon.art import UNCOMMITTED, FusionART, norm
+from flfalcon.art import UNCOMMITTED, FusionART
 from flfalcon.rules import (
     QPolarState,
     bidirectional_vigilance,
@@ -257,8 +257,7 @@ class FalconAgent(Agent):
         """
         encoded = self._encoded.get(key)
         if encoded is None:
-            x = self.encoder.encode(obs)
-            encoded = (x, float(norm(x)))
+            encoded = self.encoder.encode_with_norm(obs)
             # Running bounds still growing: the same observation may encode otherwise later.
             if key is not None and self.encoder.frozen:
                 if len(self._encoded) >= _ENCODED_STATES:

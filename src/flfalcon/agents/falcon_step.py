@@ -37,6 +37,7 @@ from flfalcon.art import kernels
 from flfalcon.art.equations import (
     bidirectional_template_learning_scalar,
     choice_term,
+    left_to_right_sum,
     reinforced_confidence,
     standard_template_learning_scalar,
 )
@@ -288,10 +289,7 @@ def _field_norms_into(column, sizes_int, out_column):
     """|w^k| of one template column, each field summed left to right (as ``norm`` sums)."""
     start = 0
     for k in range(sizes_int.size):
-        total = column[start]
-        for i in range(start + 1, start + sizes_int[k]):
-            total += column[i]
-        out_column[k] = total
+        out_column[k] = left_to_right_sum(column, start, start + sizes_int[k])
         start += sizes_int[k]
 
 

@@ -38,14 +38,24 @@ def norm(p: np.ndarray) -> np.ndarray:
     if p.shape[-1] == 0:
         return np.zeros(p.shape[:-1])
     if p.ndim == 1:  # plain floats: the same additions without numpy call overhead
-        values = p.tolist()
-        total = values[0]
-        for v in values[1:]:
-            total += v
-        return np.float64(total)
+        return np.float64(left_to_right_sum(p.tolist(), 0, p.shape[0]))
     total = p[..., 0].copy()
     for i in range(1, p.shape[-1]):
         total += p[..., i]
+    return total
+
+
+@jitable
+def left_to_right_sum(values, start, stop):
+    """values[start] + values[start + 1] + ... + values[stop - 1], added strictly left to right
+    (0.0 for none): :func:`norm` of one vector, the order it fixes. Python passes a list of
+    floats; compiled code (a template field's norm, an encoded state's) an array.
+    """
+    if stop <= start:
+        return 0.0
+    total = values[start]
+    for i in range(start + 1, stop):
+        total += values[i]
     return total
 
 

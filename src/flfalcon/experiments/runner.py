@@ -242,6 +242,12 @@ class TaskPlan:
 
     Memory does not grow with the run count: only the complete runs are held, as a set. The
     order is the slowest systems first; among equals, the experiment's order, then run order.
+    One exception: where the first task is a FALCON one, the runs of the systems that compile
+    nothing (Monte-Carlo, Q-learning) come right after it. On a cold numba cache the first
+    FALCON run on each worker compiles the step kernels for many seconds, each worker the same
+    kernels; so the other workers first run what needs no compiling, and their first FALCON
+    runs start later, on the kernels the first worker has cached by then. The order changes no
+    result: every run has its own seeds.
     """
 
     def __init__(self, experiment: Experiment, done: set[tuple[str, int]]) -> None:
@@ -261,10 +267,22 @@ class TaskPlan:
         return self._length > 0
 
     def __iter__(self):
+        first = next(self._tasks(self.systems), None)
+        if first is None:
+            return
+        yield first
+        rest = self._tasks(self.systems, skip=first)
+        if _compiles(first.preset):
+            uncompiled = [s for s in self.systems if not _compiles(s.preset)]
+            yield from self._tasks(uncompiled)
+            rest = (t for t in rest if _compiles(t.preset))
+        yield from rest
+
+    def _tasks(self, systems, skip: Task | None = None):
         e = self.experiment
-        for s in self.systems:
+        for s in systems:
             for k in range(1, e.runs + 1):
-                if (s.label, k) in self.done:
+                if (s.label, k) in self.done or (skip is not None and skip.key == (s.label, k)):
                     continue
                 seeds = run_seeds(e.seed, k)
                 yield Task(
@@ -279,6 +297,17 @@ class TaskPlan:
                     agent_seed=seeds.agent_seed,
                     window=e.window,
                 )
+
+
+def _compiles(preset: str) -> bool:
+    """Whether a run of ``preset`` compiles the FALCON step kernels (an unknown preset is
+    taken to, as :data:`_TRIAL_COST` takes it for a FALCON one)."""
+    from flfalcon.agents.presets import get_preset
+
+    try:
+        return get_preset(preset).kind == "falcon"
+    except ValueError:
+        return True
 
 
 def _tasks(experiment: Experiment, todo: list[tuple[str, int]]) -> list[Task]:
