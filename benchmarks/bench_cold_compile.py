@@ -11,6 +11,13 @@ compiled function's time. The times nest: a kernel's includes the compiling of t
 calls that were not compiled yet (a function is compiled once per signature and reused). Then
 the same process runs again on the cache the first one left, as the reference: the ratio
 cold / warm is the price of a first run.
+
+Then, from the cold run, LLVM's share: for each compiled library (a kernel, or a jitable
+compiled as a subroutine), the seconds of its final module optimisation and of emitting its
+machine code. A library holds the code of every compiled function it calls, linked in and
+optimised again, so the search's code is optimised once per library that calls it. These times
+are read by wrapping two methods of numba's ``CPUCodeLibrary`` in the child process (numba
+internals, for this measurement only).
 """
 
 from __future__ import annotations
@@ -37,23 +44,52 @@ class Compiles(event.Listener):
 event.register("numba:compile", Compiles())
 start = time.perf_counter()
 """
+LIBRARIES = r"""
+from numba.core import codegen
+llvm = collections.defaultdict(float)
+
+
+def timed(method):
+    original = getattr(codegen.CPUCodeLibrary, method)
+
+    def wrapper(self, *args, **kwargs):
+        began = time.perf_counter()
+        try:
+            return original(self, *args, **kwargs)
+        finally:
+            llvm[self.name.split(chr(91))[0]] += time.perf_counter() - began
+
+    setattr(codegen.CPUCodeLibrary, method, wrapper)
+
+
+for method in ("_optimize_final_module", "_finalize_final_module"):
+    timed(method)
+"""
 REPORT = r"""
 print(f"TOTAL {time.perf_counter() - start:.2f}")
 for name, value in sorted(seconds.items(), key=lambda item: -item[1]):
     print(f"{value:.2f} {name}")
+print("LLVM")
+for name, value in sorted(llvm.items(), key=lambda item: -item[1]):
+    print(f"{value:.2f} {name}")
 """
 
 
-def parse(stdout: str) -> tuple[float, list[tuple[float, str]]]:
+def parse(stdout: str) -> tuple[float, list[tuple[float, str]], list[tuple[float, str]]]:
+    """The run's seconds, the compile events' rows and the LLVM rows."""
     lines = stdout.splitlines()
     total = float(lines[0].split()[1])
-    rows = [(float(line.split()[0]), line.split(maxsplit=1)[1]) for line in lines[1:]]
-    return total, rows
+    split = lines.index("LLVM")
+    rows, llvm = (
+        [(float(line.split()[0]), line.split(maxsplit=1)[1]) for line in part]
+        for part in (lines[1:split], lines[split + 1 :])
+    )
+    return total, rows, llvm
 
 
 def main() -> int:
-    cold_out, warm_out = cold_and_warm(LISTENER + FIRST_RUN + REPORT)
-    (cold, rows), (warm, _) = parse(cold_out), parse(warm_out)
+    cold_out, warm_out = cold_and_warm(LISTENER + LIBRARIES + FIRST_RUN + REPORT)
+    (cold, rows, llvm), (warm, _, _) = parse(cold_out), parse(warm_out)
     print("# A first run's compiling (empty NUMBA_CACHE_DIR), then the same run on its cache")
     print(
         f"cold {cold:.1f} s, warm {warm:.1f} s (imports, env and agent set-up, the trials): "
@@ -61,6 +97,13 @@ def main() -> int:
     )
     print("\nseconds compiling, by function (a caller's includes its callees' first compile)")
     for seconds, name in rows:
+        if seconds >= 0.05:
+            print(f"  {seconds:5.2f}  {name}")
+    print(
+        f"\nLLVM, {sum(s for s, _ in llvm):.2f} s: each library's final optimisation and "
+        "machine code (a library includes the code of what it calls)"
+    )
+    for seconds, name in llvm:
         if seconds >= 0.05:
             print(f"  {seconds:5.2f}  {name}")
     return 0

@@ -271,12 +271,11 @@ class TaskPlan:
         if first is None:
             return
         yield first
-        rest = self._tasks(self.systems, skip=first)
         if _compiles(first.preset):
-            uncompiled = [s for s in self.systems if not _compiles(s.preset)]
-            yield from self._tasks(uncompiled)
-            rest = (t for t in rest if _compiles(t.preset))
-        yield from rest
+            yield from self._tasks([s for s in self.systems if not _compiles(s.preset)])
+            yield from self._tasks([s for s in self.systems if _compiles(s.preset)], skip=first)
+        else:
+            yield from self._tasks(self.systems, skip=first)
 
     def _tasks(self, systems, skip: Task | None = None):
         e = self.experiment
