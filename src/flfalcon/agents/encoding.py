@@ -68,7 +68,7 @@ def observation_key(obs) -> tuple | None:
     return (array.dtype.str, array.shape, array.tobytes())
 
 
-def _scale_box_into(values, low, high, span, order, n_continuous, state) -> bool:
+def _scale_box_into(values, low, high, span, order, n_continuous, state) -> float:
     """:meth:`ObservationEncoder.encode` of a bounded Box, in one compiled pass.
 
     Fills ``state`` with ``(c, 1 - c, h)`` from the flat ``values`` and returns its norm |state|
@@ -363,7 +363,7 @@ class ObservationEncoder:
 
     def encode_with_norm(self, obs) -> tuple[np.ndarray, float]:
         """:meth:`encode` and the state's norm |x| (:func:`~flfalcon.art.equations.norm`),
-        which the compiled pass sums as it goes (3 µs of a Pursuit-Evasion step otherwise)."""
+        which the compiled pass sums as it goes (a Pursuit-Evasion state 1.5 µs sooner)."""
         compiled = self._encode_compiled(obs)
         if compiled is not None:
             return compiled
