@@ -151,6 +151,17 @@ def parameter_vectors(config, network) -> tuple[np.ndarray, np.ndarray]:
 
 
 @kernels.jitable
+def _q_lookup_fields(fp, norm):
+    """The Q(s, a) lookup's fields, for :func:`_q_node` and ``q_values_step``: input norms of
+    S, one-hot A and R = (1, 1) (|s|, 1, 2), the lookup's vigilances, choice over S and A."""
+    return (
+        kernels.floats3(norm, 1.0, 2.0),
+        kernels.floats3(fp[F_Q_VIGILANCE_1], fp[F_Q_VIGILANCE_2], fp[F_Q_VIGILANCE_3]),
+        kernels.flags3(True, True, False),
+    )
+
+
+@kernels.jitable
 def _q_node(weights, weight_norms, n, alphas, gammas, sizes, fp, ip, overlap, norm, action):
     """Q(s, a)'s resonating node: S, one-hot A, R = (1, 1); choice over S and A."""
     state_size = ip[I_STATE_SIZE]
@@ -164,9 +175,7 @@ def _q_node(weights, weight_norms, n, alphas, gammas, sizes, fp, ip, overlap, no
         stacked[1, 0, j] = weights[state_size + action, j]
         if reward_read:
             stacked[2, 0, j] = weight_norms[REWARD, j]
-    input_norms = kernels.floats3(norm, 1.0, 2.0)
-    vigilances = kernels.floats3(fp[F_Q_VIGILANCE_1], fp[F_Q_VIGILANCE_2], fp[F_Q_VIGILANCE_3])
-    in_choice = kernels.flags3(True, True, False)
+    input_norms, vigilances, in_choice = _q_lookup_fields(fp, norm)
     nodes, _, _, _ = kernels.search_rows(
         stacked,
         weight_norms,
@@ -332,9 +341,7 @@ def _build(digest):
             if reward_read:
                 for j in range(n):
                     stacked[2, a, j] = weight_norms[REWARD, j]
-        input_norms = kernels.floats3(norm, 1.0, 2.0)
-        vigilances = kernels.floats3(fp[F_Q_VIGILANCE_1], fp[F_Q_VIGILANCE_2], fp[F_Q_VIGILANCE_3])
-        in_choice = kernels.flags3(True, True, False)
+        input_norms, vigilances, in_choice = _q_lookup_fields(fp, norm)
         nodes, _, _, none_could = kernels.search_rows(
             stacked,
             weight_norms,
@@ -485,10 +492,7 @@ def _build(digest):
         inputs[state_size + action] = 1.0
         inputs[reward_row] = q_new
         inputs[reward_row + 1] = 1.0 - q_new
-        sizes_int = kernels.integers(3)
-        sizes_int[0] = state_size
-        sizes_int[1] = n_actions
-        sizes_int[2] = 2
+        sizes_int = kernels.integers3(state_size, n_actions, 2)
         input_norms = kernels.floats(3)
         _field_norms_into(inputs, sizes_int, input_norms)
         node = -1

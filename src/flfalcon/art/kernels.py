@@ -109,9 +109,8 @@ def flags(size):
 
 
 @jitable
-def floats3(a, b, c):
-    """The float64 array [a, b, c] (one value per field), without a list."""
-    out = floats(3)
+def _three(out, a, b, c):
+    """``out`` (three elements) set to [a, b, c]: one entry per field, without a list."""
     out[0] = a
     out[1] = b
     out[2] = c
@@ -119,13 +118,21 @@ def floats3(a, b, c):
 
 
 @jitable
+def floats3(a, b, c):
+    """The float64 array [a, b, c]."""
+    return _three(floats(3), a, b, c)
+
+
+@jitable
+def integers3(a, b, c):
+    """The int64 array [a, b, c]."""
+    return _three(integers(3), a, b, c)
+
+
+@jitable
 def flags3(a, b, c):
-    """The bool array [a, b, c] (one flag per field), without a list."""
-    out = flags(3)
-    out[0] = a
-    out[1] = b
-    out[2] = c
-    return out
+    """The bool array [a, b, c]."""
+    return _three(flags(3), a, b, c)
 
 
 @jitable
