@@ -29,6 +29,8 @@ user's own. The schema, with the shipped defaults::
     percent = true                          # plot 100 x the value
     title = "..."
     band = "std"                            # shaded band: "std" (+-1 std) or "ci95"
+    profile = false                         # also figures/<name>_profile.png: the share of
+                                            # runs whose final score is above each threshold
 
     [summary]
     checkpoints = [100, 500, 1000, 2000]    # windowed success rate at these trials
@@ -144,6 +146,7 @@ class FigureSpec:
     percent: bool = False
     band: str = "std"
     yscale: str = "linear"  # "log" keeps small populations readable beside Q-learning's table
+    profile: bool = False  # also draw the final scores' performance profile
 
 
 @dataclass(frozen=True)
@@ -430,7 +433,7 @@ def _figure(i: int, table: Any) -> FigureSpec:
     where = f"figures[{i}]"
     _check_keys(
         table,
-        {"name", "metric", "ylabel", "title", "percent", "band", "yscale"},
+        {"name", "metric", "ylabel", "title", "percent", "band", "yscale", "profile"},
         where,
         required={"name", "metric"},
     )
@@ -449,6 +452,9 @@ def _figure(i: int, table: Any) -> FigureSpec:
     percent = table.get("percent", False)
     if not isinstance(percent, bool):
         raise ConfigError(f"{where}.percent must be true or false, got {percent!r}")
+    profile = table.get("profile", False)
+    if not isinstance(profile, bool):
+        raise ConfigError(f"{where}.profile must be true or false, got {profile!r}")
     yscale = _string(f"{where}.yscale", table.get("yscale", "linear"))
     if yscale not in YSCALES:
         raise ConfigError(f"{where}.yscale must be one of {', '.join(YSCALES)}, got {yscale!r}")
@@ -460,6 +466,7 @@ def _figure(i: int, table: Any) -> FigureSpec:
         percent=percent,
         band=band,
         yscale=yscale,
+        profile=profile,
     )
 
 

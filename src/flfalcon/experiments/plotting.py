@@ -121,4 +121,10 @@ def plot_figures(
         path = out / "figures" / f"{figure.name}.png"
         atomic_write(path, plot_figure(experiment, figure, runs))
         paths.append(path)
+        if figure.profile:
+            from flfalcon.experiments.profiles import experiment_profile_png
+
+            path = out / "figures" / f"{figure.name}_profile.png"
+            atomic_write(path, experiment_profile_png(experiment, figure, runs))
+            paths.append(path)
     return paths

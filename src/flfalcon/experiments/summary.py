@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from flfalcon.experiments.aggregates import Estimate, interval_estimate
 from flfalcon.experiments.config import Experiment
 from flfalcon.experiments.storage import (
     DamagedFile,
@@ -139,6 +140,10 @@ class SummaryRow:
     at: str
     runs: int
     stat: Statistic
+    #: The interquartile mean over the same runs with its stratified bootstrap interval
+    #: (:mod:`flfalcon.experiments.aggregates`); None without values. Shown in summary.md
+    #: beside the mean, not written to summary.csv, whose columns stay as they were.
+    iqm: Estimate | None = None
 
 
 def load_runs(out: Path, experiment: Experiment) -> dict[str, list[dict[str, np.ndarray]]]:
@@ -190,9 +195,16 @@ def summarize(
         n_runs = len(data)
 
         def row(metric: str, at: str, values: list[float], system=system, n_runs=n_runs):
+            iqm = interval_estimate(values, "iqm", resamples, seed) if values else None
             rows.append(
                 SummaryRow(
-                    system.label, system.name, metric, at, n_runs, describe(values, resamples, seed)
+                    system.label,
+                    system.name,
+                    metric,
+                    at,
+                    n_runs,
+                    describe(values, resamples, seed),
+                    iqm,
                 )
             )
 
@@ -236,13 +248,23 @@ def summary_csv(rows: list[SummaryRow]) -> str:
     return buffer.getvalue()
 
 
-def _cell(s: Statistic, scale: float = 1.0, digits: int = 1) -> str:
+def _cell(s: Statistic, scale: float = 1.0, digits: int = 1, iqm: Estimate | None = None) -> str:
     if s.n == 0:
         return "NA"
     text = f"{s.mean * scale:.{digits}f}"
     if not math.isnan(s.std):
         text += f" ± {s.std * scale:.{digits}f}"
-    return text + f" [{s.ci_low * scale:.{digits}f}, {s.ci_high * scale:.{digits}f}]"
+    text += f" [{s.ci_low * scale:.{digits}f}, {s.ci_high * scale:.{digits}f}]"
+    if iqm is not None and s.n > 1:
+        text += (
+            f"; IQM {iqm.value * scale:.{digits}f} "
+            f"[{iqm.low * scale:.{digits}f}, {iqm.high * scale:.{digits}f}]"
+        )
+    return text
+
+
+def _row_cell(r: SummaryRow, scale: float = 1.0, digits: int = 1) -> str:
+    return _cell(r.stat, scale, digits, r.iqm)
 
 
 def _table_text(text: str) -> str:
@@ -263,7 +285,8 @@ def summary_markdown(experiment: Experiment, rows: list[SummaryRow]) -> str:
         + (f" ({kwargs})" if kwargs else "")
         + f"; {e.runs} runs × {e.trials} trials; window {e.window}; seed {e.seed}.",
         "",
-        "Cells: mean ± standard deviation over runs [95 % bootstrap interval of the mean]. "
+        "Cells: mean ± standard deviation over runs [95 % bootstrap interval of the mean]; "
+        "IQM, the interquartile mean over runs [95 % stratified bootstrap interval]. "
         f"Rates are over the trailing {e.window}-trial window (mean over the trials so far "
         f"before trial {e.window}).",
         "",
@@ -274,7 +297,7 @@ def summary_markdown(experiment: Experiment, rows: list[SummaryRow]) -> str:
     ]
     for s in e.systems:
         runs = by[(s.label, "success_rate", str(points[0]))].runs
-        cells = [_cell(by[(s.label, "success_rate", str(t))].stat, 100) for t in points]
+        cells = [_row_cell(by[(s.label, "success_rate", str(t))], 100) for t in points]
         lines.append(f"| {_table_text(s.name)} | {runs} | " + " | ".join(cells) + " |")
     thresholds = e.summary.thresholds
     lines += [
@@ -298,11 +321,11 @@ def summary_markdown(experiment: Experiment, rows: list[SummaryRow]) -> str:
             elif r.stat.n == 0:
                 cells.append("never")
             else:
-                cell = _cell(r.stat, digits=0)
+                cell = _row_cell(r, digits=0)
                 cells.append(cell if r.stat.n == r.runs else f"{cell} ({r.stat.n}/{r.runs})")
-        pop = by[(s.label, "final_code_population", str(e.trials))].stat
-        expl = by[(s.label, "final_exploitation_rate", str(e.trials))].stat
-        cells += [_cell(pop, digits=0), _cell(expl, 100)]
+        pop = by[(s.label, "final_code_population", str(e.trials))]
+        expl = by[(s.label, "final_exploitation_rate", str(e.trials))]
+        cells += [_row_cell(pop, digits=0), _row_cell(expl, 100)]
         lines.append(f"| {_table_text(s.name)} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 

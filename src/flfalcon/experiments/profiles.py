@@ -1,0 +1,114 @@
+"""Performance profiles: the share of runs whose final score is above each threshold.
+
+A figure with ``profile = true`` in its ``[[figures]]`` table is drawn a second time as
+``figures/<name>_profile.png``: for each system, the run score distribution of rliable (the
+share of runs scoring above ``tau``, :func:`~flfalcon.experiments.aggregates.performance_profile`)
+against ``tau``, with its 95 % stratified bootstrap band. A run's score is the figure's metric
+over the last ``window`` trials (the greedy evaluation's mean return at the last checkpoint
+when the figure's metric is ``eval_return``).
+"""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+
+from flfalcon.experiments.aggregates import performance_profile
+
+__all__ = ["experiment_profile_png", "final_scores", "plot_performance_profile", "profile_png"]
+
+#: Thresholds drawn between the lowest and the highest score.
+PROFILE_POINTS = 101
+PROFILE_RESAMPLES = 2000
+
+
+def final_scores(runs: list[dict[str, np.ndarray]], metric: str, window: int) -> np.ndarray:
+    """Each run's final score: the mean of ``metric`` over its last ``window`` rows."""
+    scores = [float(np.mean(np.asarray(r[metric], dtype=float)[-window:])) for r in runs]
+    return np.asarray([s for s in scores if np.isfinite(s)], dtype=float)
+
+
+def plot_performance_profile(
+    ax,
+    scores: dict[str, np.ndarray],
+    colors: list | None = None,
+    taus: np.ndarray | None = None,
+    seed: int = 0,
+) -> np.ndarray:
+    """Draw each system's profile on matplotlib axes ``ax``; ``scores`` maps a legend name to
+    its runs' scores (1-D, or runs x tasks of normalised scores). Returns the thresholds."""
+    present = {name: np.asarray(s, dtype=float) for name, s in scores.items() if np.size(s)}
+    if taus is None:
+        values = np.concatenate([s.ravel() for s in present.values()]) if present else [0.0, 1.0]
+        low, high = float(np.min(values)), float(np.max(values))
+        if high == low:
+            low, high = low - 0.5, high + 0.5
+        taus = np.linspace(low, high, PROFILE_POINTS)
+    colors = colors or [f"C{i}" for i in range(len(scores))]
+    for (name, s), color in zip(scores.items(), colors, strict=False):
+        if name not in present:
+            continue
+        profile, lo, hi = performance_profile(s, taus, PROFILE_RESAMPLES, seed)
+        ax.plot(taus, profile, color=color, linewidth=1.4, label=name)
+        ax.fill_between(taus, lo, hi, color=color, alpha=0.15, linewidth=0)
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_ylabel("Fraction of runs with score > τ")
+    ax.grid(True, alpha=0.3)
+    if present:
+        ax.legend(fontsize=8, loc="best")
+    return taus
+
+
+def profile_png(
+    scores: dict[str, np.ndarray],
+    xlabel: str,
+    title: str = "",
+    note: str = "",
+    colors: list | None = None,
+    seed: int = 0,
+) -> bytes:
+    """A performance-profile figure as PNG bytes (matplotlib's Agg canvas, no pyplot)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(8, 5.2), dpi=120)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    plot_performance_profile(ax, scores, colors, seed=seed)
+    ax.set_xlabel(xlabel)
+    if title:
+        ax.set_title(title)
+    fig.text(
+        0.01,
+        0.01,
+        note or "Band: 95 % stratified bootstrap interval over runs.",
+        fontsize=7,
+        color="0.3",
+    )
+    fig.tight_layout(rect=(0, 0.03, 1, 1))
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", metadata={"Software": None})
+    return buffer.getvalue()
+
+
+def experiment_profile_png(experiment, figure, runs: dict[str, list[dict[str, np.ndarray]]]):
+    """The performance profile of ``figure``'s metric over an experiment's systems."""
+    from flfalcon.experiments.plotting import line_colors
+
+    scale = 100.0 if figure.percent else 1.0
+    scores = {
+        s.label: final_scores(runs.get(s.label, []), figure.metric, experiment.window) * scale
+        for s in experiment.systems
+    }
+    named = {s.name: scores[s.label] for s in experiment.systems}
+    counts = sorted({len(v) for v in named.values() if len(v)})
+    n = f"{counts[0]}" if len(counts) == 1 else "-".join(map(str, counts[:: len(counts) - 1]))
+    return profile_png(
+        named,
+        xlabel=f"τ: {figure.ylabel}, mean of each run's last {experiment.window} trials",
+        title=(figure.title + ": performance profile") if figure.title else "Performance profile",
+        note=f"Over {n or 0} runs per system. Band: 95 % stratified bootstrap interval.",
+        colors=line_colors(len(experiment.systems)),
+        seed=experiment.seed,
+    )
