@@ -293,6 +293,11 @@ def cmd_agents(args) -> int:
         if name in sb3:
             text += "; needs flfalcon[sb3]; overrides are SB3's hyperparameters"
         print(f"{'':<{width}}  {text}")
+        if name not in sb3 and agents.needs_polarity(name):
+            print(
+                f"{'':<{width}}  needs a polarity signal: info['polarity'] from the env, or "
+                "flfalcon.envs.PolarityFromProgress (docs/choices.md); warns without one"
+            )
     return EXIT_OK
 
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
+import warnings
 from dataclasses import dataclass
 
 import gymnasium as gym
@@ -40,6 +41,7 @@ from flfalcon.agents.encoding import ObservationEncoder, observation_key
 from flfalcon.agents.rewards import RewardScaler
 from flfalcon.art import UNCOMMITTED, FusionART
 from flfalcon.rules import (
+    MissingPolarityWarning,
     QPolarState,
     bidirectional_vigilance,
     bootstrap_value,
@@ -148,6 +150,8 @@ class FalconAgent(Agent):
         # QPolar's Q_g and Q_b, as floats: the compiled step returns them every step.
         self._good_q, self._bad_q = float(c.initial_good_q), float(c.initial_bad_q)
         self._previous_reward: float | None = None
+        # The warning of a step without info["polarity"], armed by warn_without_polarity.
+        self._missing_polarity_message: str | None = None
         # ρ^3 of performing: fixed, or NaN for the adapted one (the compiled step reads it so).
         adapted = self._adaptive and c.adapted_vigilance_modes == "learn_and_perform"
         self._perform_vigilance = math.nan if adapted else float(c.perform_reward_vigilance)
@@ -528,6 +532,11 @@ class FalconAgent(Agent):
 
     # ------------------------------------------------------------------ learning
 
+    def warn_without_polarity(self, message: str) -> None:
+        """Warn ``message`` (a :class:`MissingPolarityWarning`) at the first learning step whose
+        ``info`` gives no ``"polarity"``, and never again for this agent."""
+        self._missing_polarity_message = message
+
     def _polarity(self, reward: float, success: bool, info: dict) -> int:
         polarity = info.get("polarity")
         if type(polarity) is int and (polarity == 0 or polarity == 1):  # the usual case
@@ -536,6 +545,9 @@ class FalconAgent(Agent):
             if not isinstance(polarity, numbers.Real | np.bool_) or polarity not in (0, 1):
                 raise ValueError(f"info['polarity'] must be 0, 1 or None, got {polarity!r}")
             return int(polarity)
+        if self._missing_polarity_message is not None:
+            message, self._missing_polarity_message = self._missing_polarity_message, None
+            warnings.warn(message, MissingPolarityWarning, stacklevel=2)
         if self.config.polarity_rule == "td_error":
             return -1  # worked out from the TD error, in the step
         return default_polarity(

@@ -184,6 +184,99 @@ def generic_defaults(env: gym.Env, kind: str = "falcon") -> dict[str, Any]:
     return {**GENERIC_DEFAULTS, "reward_range": found if found is not None else "observed"}
 
 
+#: What the classic suite (docs/classic.md, docs/figures/classic/classic_summary.csv: 10 runs,
+#: final return with 95 % bootstrap intervals) measured for a preset that needs a polarity, with
+#: the polarity from the TD error's sign, as :data:`GENERIC_DEFAULTS` set it. The guard quotes it.
+_CLASSIC_SUITE_WITHOUT_POLARITY = {
+    "fl-falcon-polarizedq": (
+        "FL-FALCON-PolarizedQ beat random play outside the intervals on 2 of 9 environments; "
+        "Taxi-v4 -199.16 against random's -186.73 and td-falcon's 7.83, "
+        "CliffWalking-v1 -221.62 against td-falcon's -60.74"
+    ),
+    "fl-falcon-estq": (
+        "FL-FALCON-estQ beat random play outside the intervals on 1 of 9 environments; "
+        "Taxi-v4 -191.97 against random's -186.73 and td-falcon's 7.83, "
+        "CliffWalking-v1 -217.04 against td-falcon's -60.74"
+    ),
+}
+_CLASSIC_SUITE_OTHERS = (
+    "the suite did not run this preset; FL-FALCON-PolarizedQ, which it ran, beat random play "
+    "outside the intervals on 2 of 9 environments (Taxi-v4 -199.16 against random's -186.73 "
+    "and td-falcon's 7.83)"
+)
+
+_POLARITY_RULE_TEXT = {
+    "td_error": "the sign of the TD error (polarity_rule='td_error': 1 where TD_err > 0)",
+    "reward_increase": (
+        "the reward's rise (polarity_rule='reward_increase': 1 where the reward exceeds the "
+        "previous step's or the step succeeds)"
+    ),
+}
+
+
+def config_needs_polarity(config: FalconConfig) -> bool:
+    """Whether a FALCON configuration reads a per-step polarity ε(s, a) to shape its values.
+
+    QPolar (4) and Certainty-Q (5) choose the learned Q by it, and BiReward the direction ρ^3
+    moves in. (Confidence reinforcement reads it too, in every system; it only decides which
+    nodes survive pruning, so it is not counted here.)
+    """
+    return (
+        config.q_estimate in ("qpolar", "certainty")
+        or config.reward_vigilance_adaptation == "bidirectional"
+    )
+
+
+def needs_polarity(name: str) -> bool:
+    """Whether the preset ``name`` needs a polarity signal: ``info["polarity"]`` from the env, or
+    :class:`~flfalcon.envs.polarity.PolarityFromProgress` around it (see docs/choices.md)."""
+    preset = get_preset(name)
+    return preset.kind == "falcon" and config_needs_polarity(FalconConfig(**preset.switches))
+
+
+def env_reports_polarity(env: gym.Env) -> bool:
+    """Whether ``env`` says it gives ``info["polarity"]`` on every step.
+
+    True for the paper's domains (:func:`is_paper_domain`) and for an env of which some layer,
+    a wrapper or the env itself, has the class attribute ``reports_polarity = True``, as
+    :class:`~flfalcon.envs.polarity.PolarityFromProgress` has. An env that gives the key without
+    saying so is found out on its first step instead (see :func:`make_agent`).
+    """
+    if is_paper_domain(env):
+        return True
+    layer = env
+    for _ in range(1000):  # a wrapper chain is short; a cycle must not hang
+        if getattr(type(layer), "reports_polarity", False) is True:
+            return True
+        inner = getattr(layer, "env", None) if isinstance(layer, gym.Wrapper) else None
+        if inner is None:
+            break
+        layer = inner
+    return getattr(type(env.unwrapped), "reports_polarity", False) is True
+
+
+def missing_polarity_message(name: str, config: FalconConfig) -> str:
+    """The text of the :class:`~flfalcon.rules.polarity.MissingPolarityWarning` for preset
+    ``name`` built with ``config``."""
+    uses = []
+    if config.q_estimate == "qpolar":
+        uses.append("QPolar (4)")
+    elif config.q_estimate == "certainty":
+        uses.append("Certainty-Q (5)")
+    if config.reward_vigilance_adaptation == "bidirectional":
+        uses.append("BiReward")
+    measured = _CLASSIC_SUITE_WITHOUT_POLARITY.get(name, _CLASSIC_SUITE_OTHERS)
+    if config.polarity_rule != "td_error":
+        measured = f"with the TD-error rule instead, {measured}"
+    return (
+        f"{name} uses {' and '.join(uses)}, which need a per-step polarity, and this env gave "
+        f"no info['polarity']: the polarity comes from {_POLARITY_RULE_TEXT[config.polarity_rule]}"
+        f" instead. On Gymnasium's classic suite (docs/classic.md) {measured}. Use 'td-falcon' "
+        "here, or give a polarity: wrap the env in "
+        "flfalcon.envs.PolarityFromProgress(env, potential) (docs/choices.md)"
+    )
+
+
 PRESET_TABLE = {p.name: p for p in _PRESET_LIST}
 PRESETS = tuple(PRESET_TABLE)
 
@@ -263,6 +356,13 @@ def make_agent(name: str, env: gym.Env, seed: int = 0, **overrides) -> Agent:
     Q-learning preset on an environment that is not one of the paper's starts from
     :func:`generic_defaults` instead of Table I's values where they differ; overrides win over
     both.
+
+    A preset that needs a polarity (:func:`config_needs_polarity`: QPolar, Certainty-Q or
+    BiReward) on an env that does not say it gives one (:func:`env_reports_polarity`) warns
+    once, with a :class:`~flfalcon.rules.polarity.MissingPolarityWarning`: at the agent's first
+    learning step whose ``info`` has no ``"polarity"``. The warning waits for that step because
+    only stepping shows whether an env gives the key; an env that gives it on every step never
+    warns, declared or not.
     """
     preset = get_preset(name)
     if preset.kind == "sb3":  # imported here only: the core install has no torch
@@ -275,6 +375,12 @@ def make_agent(name: str, env: gym.Env, seed: int = 0, **overrides) -> Agent:
         config = preset_config(name, **overrides)
         classes = {"falcon": FalconAgent, "q-learning": QLearningAgent, "monte-carlo": RandomAgent}
         agent = classes[preset.kind].for_env(env, config, seed=seed)
+        if (
+            preset.kind == "falcon"
+            and config_needs_polarity(config)
+            and not env_reports_polarity(env)
+        ):
+            agent.warn_without_polarity(missing_polarity_message(name, config))
     agent.preset = name
     spec = getattr(env, "spec", None)
     if spec is not None:

@@ -2,6 +2,18 @@
 
 import gymnasium
 
+from flfalcon.envs.polarity import PolarityFromProgress, progress_polarity
+
+__all__ = [
+    "MINEFIELD_ID",
+    "MINIGRID_SYMBOLIC_ID",
+    "PURSUIT_EVASION_ID",
+    "PURSUIT_EVASION_V1_ID",
+    "PolarityFromProgress",
+    "progress_polarity",
+    "register_environments",
+]
+
 MINEFIELD_ID = "flfalcon/Minefield-v0"
 PURSUIT_EVASION_ID = "flfalcon/PursuitEvasion-v0"
 PURSUIT_EVASION_V1_ID = "flfalcon/PursuitEvasion-v1"

@@ -12,7 +12,7 @@ The agents compose these; they depend on nothing but numpy.
 
 from flfalcon.rules.bounded_q import bootstrap_value, bounded_q_update, temporal_difference_error
 from flfalcon.rules.certainty import certainty, certainty_q
-from flfalcon.rules.polarity import default_polarity, td_error_polarity
+from flfalcon.rules.polarity import MissingPolarityWarning, default_polarity, td_error_polarity
 from flfalcon.rules.polarization import (
     QPOLAR_UPDATE_MODES,
     QPolarState,
@@ -37,6 +37,7 @@ from flfalcon.rules.reward_vigilance import (
 )
 
 __all__ = [
+    "MissingPolarityWarning",
     "QPOLAR_UPDATE_MODES",
     "QPolarState",
     "RewardMap",

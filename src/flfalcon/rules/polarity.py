@@ -9,7 +9,17 @@ from __future__ import annotations
 
 from flfalcon.art.kernels import jitable
 
-__all__ = ["default_polarity", "td_error_polarity"]
+__all__ = ["MissingPolarityWarning", "default_polarity", "td_error_polarity"]
+
+
+class MissingPolarityWarning(UserWarning):
+    """A preset whose rules need a per-step polarity runs on an environment that gives none.
+
+    QPolar (4), Certainty-Q (5) and BiReward read the polarity ε(s, a) of every step. The
+    paper's domains give it as ``info["polarity"]``; elsewhere a stand-in rule replaces it
+    (:func:`td_error_polarity` or :func:`default_polarity`), and this warning says so, once
+    per agent that :func:`~flfalcon.agents.make_agent` builds.
+    """
 
 
 def default_polarity(reward, previous_reward, success, *, first_step_polarity=0):
