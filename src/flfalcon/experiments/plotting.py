@@ -125,6 +125,11 @@ def plot_figures(
             from flfalcon.experiments.profiles import experiment_profile_png
 
             path = out / "figures" / f"{figure.name}_profile.png"
-            atomic_write(path, experiment_profile_png(experiment, figure, runs))
+            atomic_write(
+                path,
+                experiment_profile_png(
+                    experiment, figure, runs, colors=line_colors(len(experiment.systems))
+                ),
+            )
             paths.append(path)
     return paths

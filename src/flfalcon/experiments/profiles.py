@@ -92,10 +92,14 @@ def profile_png(
     return buffer.getvalue()
 
 
-def experiment_profile_png(experiment, figure, runs: dict[str, list[dict[str, np.ndarray]]]):
-    """The performance profile of ``figure``'s metric over an experiment's systems."""
-    from flfalcon.experiments.plotting import line_colors
+def experiment_profile_png(
+    experiment, figure, runs: dict[str, list[dict[str, np.ndarray]]], colors: list | None = None
+):
+    """The performance profile of ``figure``'s metric over an experiment's systems.
 
+    ``colors`` are the systems' line colours, as the caller's learning-curve figure draws them
+    (passed in so that this module does not import the plotting module that imports it).
+    """
     scale = 100.0 if figure.percent else 1.0
     scores = {
         s.label: final_scores(runs.get(s.label, []), figure.metric, experiment.window) * scale
@@ -109,6 +113,6 @@ def experiment_profile_png(experiment, figure, runs: dict[str, list[dict[str, np
         xlabel=f"τ: {figure.ylabel}, mean of each run's last {experiment.window} trials",
         title=(figure.title + ": performance profile") if figure.title else "Performance profile",
         note=f"Over {n or 0} runs per system. Band: 95 % stratified bootstrap interval.",
-        colors=line_colors(len(experiment.systems)),
+        colors=colors,
         seed=experiment.seed,
     )
