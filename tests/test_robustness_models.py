@@ -333,7 +333,7 @@ def test_a_huge_environment_in_the_env_kwargs_is_refused_at_once(model_bytes, tm
     )
     assert result.returncode == 2, result.stderr[-2000:]
     assert "Traceback" not in result.stderr and len(result.stderr.strip().splitlines()) == 1
-    assert "size must be an integer from 2 to 256, got 100000" in result.stderr
+    assert "env_spec.kwargs.size = 100000 is above the cap of 256" in result.stderr
 
 
 @pytest.mark.parametrize("env_id", ["flfalcon/Minefield-v0", "flfalcon/PursuitEvasion-v0"])

@@ -400,6 +400,8 @@ def _env_spec_of(agent, model: Path, args) -> tuple[str, dict[str, Any], int]:
     nothing (gymnasium imports the ``module`` of ``"module:Env-v0"`` first). An id given with
     ``--env`` is the user's own choice and may name a module.
     """
+    from flfalcon.agents.model_file import check_file_env_kwargs
+
     spec = getattr(agent, "env_spec", None) or {}
     source = str(model)
     sidecar = Path(str(model) + ".env.json")
@@ -417,7 +419,12 @@ def _env_spec_of(agent, model: Path, args) -> tuple[str, dict[str, Any], int]:
     kwargs = dict(spec.get("kwargs", {})) if same else {}
     if same and spec.get("max_episode_steps") is not None:  # gymnasium's time limit
         kwargs["max_episode_steps"] = spec["max_episode_steps"]
-    kwargs.update(parse_assignments(args.env_kwargs, "--env-kwargs"))
+    chosen = parse_assignments(args.env_kwargs, "--env-kwargs")
+    try:  # the file's own arguments: no module to import, no grid to blow up
+        check_file_env_kwargs(kwargs, chosen)
+    except ValueError as e:
+        raise UsageError(f"{source}: {e}") from None
+    kwargs.update(chosen)
     seed = args.seed if args.seed is not None else spec.get("seed", 0)
     return env_id, kwargs, seed
 

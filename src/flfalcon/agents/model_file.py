@@ -164,6 +164,51 @@ def check_env_spec(spec: Any) -> None:
         )
 
 
+#: Environment arguments that name another environment, which the environment then makes with
+#: ``gymnasium.make`` (``flfalcon/MiniGridSymbolic-v0``'s ``env_id``, as shimmy's wrappers').
+WRAPPED_ENV_ARGUMENTS = ("env_id",)
+#: The largest value a file may give an environment argument that sizes a grid or a picture
+#: (a name holding ``size``, ``width``, ``height``, ``rows`` or ``cols``): flfalcon's own grids
+#: cap ``size`` at the same value (``flfalcon.envs.grid.MAX_GRID_SIZE``).
+MAX_FILE_GRID_DIMENSION = 256
+_DIMENSION_WORDS = ("size", "width", "height", "rows", "cols")
+
+
+def check_file_env_kwargs(kwargs: Any, chosen: Any = (), _where: str = "env_spec.kwargs") -> None:
+    """Environment arguments read from a file: they may neither import code nor size a blow-up.
+
+    An argument in :data:`WRAPPED_ENV_ARGUMENTS` must be an id without gymnasium's ``module:``
+    prefix (``gymnasium.make("mod:Env-v0")`` imports ``mod`` first); the environment that makes
+    it checks that it is registered. An integer argument whose name holds one of
+    ``size``, ``width``, ``height``, ``rows`` or ``cols`` must be at most
+    :data:`MAX_FILE_GRID_DIMENSION`, at any depth. The names in ``chosen`` are skipped at the
+    top level: the user gives those. ``ValueError`` names the argument, its value and the rule.
+    """
+    if not isinstance(kwargs, dict):
+        return
+    for key, value in kwargs.items():
+        if key in chosen:
+            continue
+        where = f"{_where}.{key}"
+        if key in WRAPPED_ENV_ARGUMENTS and not (isinstance(value, str) and ":" not in value):
+            raise ValueError(
+                f"{where} = {_short(value)} is not an environment id without a module: a model "
+                "file never imports one (gymnasium's 'module:' prefix)"
+            )
+        if (
+            type(value) is int
+            and value > MAX_FILE_GRID_DIMENSION
+            and any(word in str(key).lower() for word in _DIMENSION_WORDS)
+        ):
+            raise ValueError(
+                f"{where} = {value} is above the cap of {MAX_FILE_GRID_DIMENSION} on an "
+                f"environment argument read from a file that sizes a grid (pass --env-kwargs "
+                f"{key}=... to choose it yourself)"
+            )
+        if isinstance(value, dict):
+            check_file_env_kwargs(value, (), where)
+
+
 def _short(value: Any, limit: int = 80) -> str:
     text = repr(value)
     return text if len(text) <= limit else text[: limit - 3] + "..."

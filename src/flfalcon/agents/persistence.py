@@ -180,7 +180,7 @@ def _build(archive: ModelArchive, max_memory: int) -> Agent:
         arrays = archive.read(names)
         if np.any(np.asarray(arrays["confidence"]) > 1.0):  # NaN is refused by set_state
             raise ModelFileError(f"{str(path)!r}: node confidences must lie in [0, 1]")
-        _check_ages(arrays["age"], header, path)
+        _check_ages(arrays["age"], header, config, path)
         agent.network.set_state(arrays["templates"], arrays["confidence"], arrays["age"])
         agent._epsilon = _unit(header["epsilon"], "epsilon")
         agent._reward_vigilance = _unit(header["reward_vigilance"], "reward_vigilance")
@@ -302,13 +302,19 @@ def _check_network_size(
 FALCON_INITIAL_NODES = 64
 
 
-def _check_ages(age: np.ndarray, header: dict[str, Any], path: Path) -> None:
-    """A node ages by one each trial, from 0 when it is made: never beyond the trials done."""
+def _check_ages(age: np.ndarray, header: dict[str, Any], config: FalconConfig, path: Path) -> None:
+    """Ages fit in int64; counted in trials (``age_unit``), none exceeds the trials done.
+
+    A node ages by one each trial, from 0 when it is made. With ``age_unit = "steps"`` it
+    ages once a learning step, and the file does not record the steps done: no bound then.
+    """
     if age.dtype.kind not in "iu":
         return  # set_state names the dtype
     if age.size and age.max() > np.iinfo(np.int64).max:
         raise ModelFileError(f"{str(path)!r}: node ages must fit in 64-bit integers")
     trials = header.get("trials_done")
+    if config.age_unit != "trials":
+        return
     if age.size and trials is not None and int(age.max()) > trials:
         raise ModelFileError(
             f"{str(path)!r}: the nodes have ages up to {int(age.max())} trials, but the agent "

@@ -19,7 +19,9 @@ MiniGrid's own: ``Discrete(7)`` (only left, right and forward act in an empty ro
 Arguments
 ---------
 ``env_id`` (``"MiniGrid-Empty-5x5-v0"``): the MiniGrid environment to wrap; any MiniGrid env
-works, but only in the empty rooms is position and direction the whole state.
+works, but only in the empty rooms is position and direction the whole state. It must be a
+registered id, without gymnasium's ``"module:Env"`` form, which imports the module (the id may
+come from a model file): import the module that registers an environment first.
 """
 
 from __future__ import annotations
@@ -52,4 +54,10 @@ def make_symbolic_minigrid(env_id: str = "MiniGrid-Empty-5x5-v0", **kwargs) -> g
         raise ImportError(
             "the MiniGrid environments need the minigrid package: pip install 'flfalcon[classic]'"
         ) from error
+    # gymnasium.make("mod:Env-v0") imports mod: the id may come from a model file.
+    if not isinstance(env_id, str) or ":" in env_id or env_id not in gym.registry:
+        raise ValueError(
+            "env_id must be a registered environment id, without gymnasium's 'module:' prefix "
+            f"(import the module that registers it first), got {env_id!r}"
+        )
     return SymbolicPosition(gym.make(env_id, **kwargs))
