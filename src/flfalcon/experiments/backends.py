@@ -71,6 +71,11 @@ class Task:
     env_seed: int
     agent_seed: int
     window: int = 100
+    #: Greedy evaluation (flfalcon.experiments.greedy): every ``eval_every`` trials (0: none),
+    #: ``eval_episodes`` episodes from seed ``eval_seed``.
+    eval_every: int = 0
+    eval_episodes: int = 0
+    eval_seed: int = 0
 
     @property
     def key(self) -> tuple[str, int]:
@@ -90,6 +95,8 @@ class TaskResult:
     final_success_rate: float
     final_code_population: int | None  # None: the system has no code population
     cpu_seconds: float = float("nan")  # CPU time of the worker process for this run
+    eval_csv: str | None = field(default=None, repr=False)  # the greedy evaluations, if any
+    final_eval_return: float | None = None
 
     @property
     def key(self) -> tuple[str, int]:
@@ -162,14 +169,21 @@ def run_task(task: Task, report: Callable[[int], None] | None = None) -> TaskRes
     started = time.perf_counter()
     cpu_started = time.process_time()
     env = gym.make(task.env_id, **task.env_kwargs)
+    evaluator = None
     try:
         driven = _driven_env(env)
         agent = _make_agent(task.preset, driven, task.agent_seed, task.overrides)
         batcher = _Batcher(report)
-        history = agent.learn(driven, task.trials, callback=batcher, seed=task.env_seed)
+        callback = batcher
+        if task.eval_every:
+            evaluator = _Evaluator(task, agent, batcher)
+            callback = evaluator
+        history = agent.learn(driven, task.trials, callback=callback, seed=task.env_seed)
         batcher.flush()
     finally:
         env.close()
+        if evaluator is not None:
+            evaluator.close()
     if len(history) != task.trials:
         raise RunFailed(f"{task}: learn() returned {len(history)} trials, expected {task.trials}")
     records = list(history)
@@ -186,7 +200,52 @@ def run_task(task: Task, report: Callable[[int], None] | None = None) -> TaskRes
         final_success_rate=sum(r.success for r in tail) / len(tail),
         final_code_population=None if population is None else int(population),
         cpu_seconds=time.process_time() - cpu_started,
+        eval_csv=None if evaluator is None else evaluator.csv(),
+        final_eval_return=None if evaluator is None else evaluator.rows[-1]["mean_return"],
     )
+
+
+class _Evaluator:
+    """The ``learn`` callback of a run with greedy evaluation: counts the trials and steps, and
+    after each checkpoint trial evaluates the agent on an environment of its own."""
+
+    def __init__(self, task: Task, agent, then: Callable) -> None:
+        import gymnasium as gym
+
+        from flfalcon.experiments.greedy import EvaluationSpec
+
+        self.task, self.agent, self.then = task, agent, then
+        spec = EvaluationSpec(task.eval_every, task.eval_episodes)
+        self.checkpoints = set(spec.checkpoints(task.trials))
+        self.env = gym.make(task.env_id, **task.env_kwargs)
+        self.trials = self.steps = 0
+        self.rows: list[dict] = []
+
+    def __call__(self, record):
+        from flfalcon.experiments.greedy import evaluate_greedy
+
+        self.trials += 1
+        self.steps += int(record.steps)
+        if self.trials in self.checkpoints:
+            self.rows.append(
+                evaluate_greedy(
+                    self.agent,
+                    _driven_env(self.env),
+                    self.task.eval_episodes,
+                    self.task.eval_seed,
+                    self.trials,
+                    self.steps,
+                )
+            )
+        return self.then(record)
+
+    def csv(self) -> str:
+        from flfalcon.experiments.greedy import eval_csv_text
+
+        return eval_csv_text(self.rows)
+
+    def close(self) -> None:
+        self.env.close()
 
 
 class SerialBackend:

@@ -41,6 +41,11 @@ user's own. The schema, with the shipped defaults::
     runs = 2
     trials = 300
 
+    [evaluation]                            # optional: greedy evaluation during each run
+    every = 10                              # trials between evaluations (and the last trial)
+    episodes = 10                           # greedy episodes per evaluation, on seeds of
+                                            # their own (flfalcon.experiments.greedy)
+
 Unknown keys are refused, so a typo never silently falls back to a default.
 """
 
@@ -56,6 +61,8 @@ from dataclasses import asdict, dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
+
+from flfalcon.experiments.greedy import EvaluationSpec
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -78,6 +85,7 @@ __all__ = [
 
 #: Columns of a run CSV that a figure may plot (the numeric fields of ``TrialRecord``).
 PLOTTABLE_METRICS = (
+    "eval_return",  # the greedy evaluation's mean return, at each evaluation ([evaluation])
     "success",
     "steps",
     "episode_return",
@@ -172,6 +180,7 @@ class Experiment:
     summary: SummarySpec = SummarySpec()
     description: str = ""
     quick: dict[str, int] = field(default_factory=dict)
+    evaluation: EvaluationSpec | None = None
 
     @property
     def labels(self) -> tuple[str, ...]:
@@ -234,11 +243,13 @@ class Experiment:
             "trials": self.trials,
             "seed": self.seed,
         }
+        if self.evaluation is not None:  # absent otherwise: older runs keep their fingerprint
+            defining["evaluation"] = asdict(self.evaluation)
         return hashlib.sha256(canonical_text(defining).encode()).hexdigest()[:16]
 
     def to_dict(self) -> dict[str, Any]:
         """The experiment as TOML-shaped plain data (what the manifest stores)."""
-        return {
+        data = {
             "name": self.name,
             "description": self.description,
             "environment": {"id": self.env_id, "kwargs": copy.deepcopy(self.env_kwargs)},
@@ -264,6 +275,9 @@ class Experiment:
             },
             "quick": dict(self.quick),
         }
+        if self.evaluation is not None:
+            data["evaluation"] = asdict(self.evaluation)
+        return data
 
 
 # -- canonical values: one comparison for the config check and the fingerprint
@@ -501,6 +515,14 @@ def _summary(table: Any) -> SummarySpec:
     )
 
 
+def _evaluation(table: Any) -> EvaluationSpec:
+    _check_keys(table, {"every", "episodes"}, "evaluation", required={"every"})
+    return EvaluationSpec(
+        every=_positive_int("evaluation.every", table["every"]),
+        episodes=_positive_int("evaluation.episodes", table.get("episodes", 10)),
+    )
+
+
 def parse_experiment(data: dict[str, Any], default_name: str = "experiment") -> Experiment:
     """Validate TOML-shaped data into an :class:`Experiment` (raises :class:`ConfigError`)."""
     _check_keys(
@@ -514,6 +536,7 @@ def parse_experiment(data: dict[str, Any], default_name: str = "experiment") -> 
             "figures",
             "summary",
             "quick",
+            "evaluation",
         },
         "",
         required={"environment", "protocol", "systems"},
@@ -554,6 +577,15 @@ def parse_experiment(data: dict[str, Any], default_name: str = "experiment") -> 
     if len({f.name for f in figures}) != len(figures):
         raise ConfigError("figures: two figures have the same name")
 
+    evaluation = _evaluation(data["evaluation"]) if "evaluation" in data else None
+    if evaluation is None:
+        for i, f in enumerate(figures):
+            if f.metric == "eval_return":
+                raise ConfigError(
+                    f"figures[{i}].metric 'eval_return' needs an [evaluation] table "
+                    "(e.g. every = 10, episodes = 10)"
+                )
+
     quick = data.get("quick", {})
     _check_keys(quick, {"runs", "trials"}, "quick")
     quick = {k: _positive_int(f"quick.{k}", v) for k, v in quick.items()}
@@ -571,6 +603,7 @@ def parse_experiment(data: dict[str, Any], default_name: str = "experiment") -> 
         figures=figures,
         summary=_summary(data.get("summary", {})),
         quick=quick,
+        evaluation=evaluation,
     )
 
 
@@ -624,7 +657,10 @@ def _result_defining(d: dict[str, Any]) -> dict[str, Any]:
         for label, s in d.get("systems", {}).items()
     }
     protocol = {k: v for k, v in d.get("protocol", {}).items() if k != "window"}
-    return {"environment": d.get("environment"), "protocol": protocol, "systems": systems}
+    defining = {"environment": d.get("environment"), "protocol": protocol, "systems": systems}
+    if "evaluation" in d:
+        defining["evaluation"] = d["evaluation"]
+    return defining
 
 
 def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:

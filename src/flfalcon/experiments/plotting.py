@@ -119,7 +119,12 @@ def plot_figures(
     paths = []
     for figure in experiment.figures:
         path = out / "figures" / f"{figure.name}.png"
-        atomic_write(path, plot_figure(experiment, figure, runs))
+        if figure.metric == "eval_return":  # one point per evaluation, not per trial
+            from flfalcon.experiments.profiles import eval_curve_png
+
+            atomic_write(path, eval_curve_png(experiment, figure, runs))
+        else:
+            atomic_write(path, plot_figure(experiment, figure, runs))
         paths.append(path)
         if figure.profile:
             from flfalcon.experiments.profiles import experiment_profile_png

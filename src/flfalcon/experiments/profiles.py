@@ -16,7 +16,13 @@ import numpy as np
 
 from flfalcon.experiments.aggregates import performance_profile
 
-__all__ = ["experiment_profile_png", "final_scores", "plot_performance_profile", "profile_png"]
+__all__ = [
+    "eval_curve_png",
+    "experiment_profile_png",
+    "final_scores",
+    "plot_performance_profile",
+    "profile_png",
+]
 
 #: Thresholds drawn between the lowest and the highest score.
 PROFILE_POINTS = 101
@@ -24,8 +30,10 @@ PROFILE_RESAMPLES = 2000
 
 
 def final_scores(runs: list[dict[str, np.ndarray]], metric: str, window: int) -> np.ndarray:
-    """Each run's final score: the mean of ``metric`` over its last ``window`` rows."""
-    scores = [float(np.mean(np.asarray(r[metric], dtype=float)[-window:])) for r in runs]
+    """Each run's final score: the mean of ``metric`` over its last ``window`` trials, or, for
+    ``eval_return``, the last greedy evaluation's mean return."""
+    rows = 1 if metric == "eval_return" else window
+    scores = [float(np.mean(np.asarray(r[metric], dtype=float)[-rows:])) for r in runs]
     return np.asarray([s for s in scores if np.isfinite(s)], dtype=float)
 
 
@@ -116,3 +124,52 @@ def experiment_profile_png(
         colors=colors,
         seed=experiment.seed,
     )
+
+
+def eval_curve_png(experiment, figure, runs: dict[str, list[dict[str, np.ndarray]]]) -> bytes:
+    """The greedy evaluation's mean return against training trials: the mean over runs, the
+    band +-1 standard deviation (``band = "std"``) or the 95 % interval of the mean."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from flfalcon.experiments.plotting import line_colors
+
+    fig = Figure(figsize=(8, 5.2), dpi=120)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    counts = []
+    for system, color in zip(experiment.systems, line_colors(len(experiment.systems)), strict=True):
+        data = runs.get(system.label, [])
+        if not data:
+            continue
+        counts.append(len(data))
+        x = data[0]["eval_trial"]
+        stack = np.stack([d["eval_return"] for d in data])
+        mean = stack.mean(axis=0)
+        ax.plot(x, mean, color=color, linewidth=1.4, marker=".", label=system.name)
+        if len(data) > 1:
+            sd = stack.std(axis=0, ddof=1)
+            half = sd if figure.band == "std" else 1.96 * sd / np.sqrt(len(data))
+            ax.fill_between(x, mean - half, mean + half, color=color, alpha=0.15, linewidth=0)
+    ax.set_xlabel("Training trial")
+    ax.set_ylabel(figure.ylabel)
+    ax.set_xlim(0, experiment.trials)
+    if figure.title:
+        ax.set_title(figure.title)
+    ax.grid(True, alpha=0.3)
+    if counts:
+        ax.legend(fontsize=8, loc="best")
+    band = "±1 std over runs" if figure.band == "std" else "95 % CI of the mean"
+    ev = experiment.evaluation
+    fig.text(
+        0.01,
+        0.01,
+        f"Greedy evaluation every {ev.every} trials: mean return of {ev.episodes} episodes "
+        f"with exploration off, averaged over {max(counts, default=0)} runs. Band: {band}.",
+        fontsize=7,
+        color="0.3",
+    )
+    fig.tight_layout(rect=(0, 0.03, 1, 1))
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", metadata={"Software": None})
+    return buffer.getvalue()

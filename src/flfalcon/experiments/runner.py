@@ -52,6 +52,7 @@ from flfalcon.experiments.config import (
     config_differences,
     parse_experiment,
 )
+from flfalcon.experiments.greedy import eval_path, evaluation_seed, read_eval
 from flfalcon.experiments.plotting import plot_figures
 from flfalcon.experiments.seeds import DERIVATION, run_seeds
 from flfalcon.experiments.storage import (
@@ -284,6 +285,7 @@ class TaskPlan:
                 if (s.label, k) in self.done or (skip is not None and skip.key == (s.label, k)):
                     continue
                 seeds = run_seeds(e.seed, k)
+                evaluation = e.evaluation
                 yield Task(
                     label=s.label,
                     run=k,
@@ -295,7 +297,17 @@ class TaskPlan:
                     env_seed=seeds.env_seed,
                     agent_seed=seeds.agent_seed,
                     window=e.window,
+                    eval_every=evaluation.every if evaluation else 0,
+                    eval_episodes=evaluation.episodes if evaluation else 0,
+                    eval_seed=_eval_seed(e, k) if evaluation else 0,
                 )
+
+
+def _eval_seed(experiment: Experiment, k: int) -> int:
+    """Run ``k``'s first evaluation seed, disjoint from its training seeds."""
+    seeds = run_seeds(experiment.seed, k)
+    episodes = experiment.evaluation.episodes if experiment.evaluation else 1
+    return evaluation_seed(experiment.seed, k, (seeds.env_seed, seeds.agent_seed), episodes)
 
 
 def _compiles(preset: str) -> bool:
@@ -418,6 +430,8 @@ def _reconcile(
             )
             if not keep:
                 stale.append(p)
+    # A set-aside run takes its greedy evaluation with it.
+    stale += [e for p in list(stale) if (e := p.with_name("eval-" + p.name[4:])).exists()]
     if not stale:
         return []
     return discard(stale)
@@ -445,17 +459,41 @@ def _verify_stored(
                 continue
             record = records.get((s.label, k))
             problem = verify_run(path, experiment.trials, record)
+            if problem is None and experiment.evaluation is not None:
+                problem = _eval_problem(out, experiment, s.label, k, record)
             if problem is None:
                 done.add((s.label, k))
                 if record is None:
                     log.append(_run_record(experiment, s.label, k, path, out))
                 continue
             damaged.append(path)
+            if eval_path(out, s.label, k).exists():
+                damaged.append(eval_path(out, s.label, k))
             say(
                 f"{path.relative_to(out)} is damaged ({problem}); set aside in "
                 f"{out / 'discarded'} and recomputed"
             )
     return done, discard(damaged)
+
+
+def _eval_problem(
+    out: Path, experiment: Experiment, label: str, k: int, record: dict[str, Any] | None
+) -> str | None:
+    """Why run ``k``'s evaluation file cannot be trusted, or None if it can."""
+    path = eval_path(out, label, k)
+    if not path.exists():
+        return "its greedy evaluation file is missing"
+    if record is not None and record.get("eval_sha256") is not None:
+        if sha256_of(path) != record["eval_sha256"]:
+            return "its evaluation file's SHA-256 differs from the one recorded in runs.jsonl"
+        return None
+    try:
+        trials = read_eval(path)["trial"].tolist()
+    except DamagedFile as e:
+        return str(e)
+    if trials != experiment.evaluation.checkpoints(experiment.trials):
+        return "its evaluation file does not hold the evaluation checkpoints"
+    return None
 
 
 def _run_record(
@@ -477,6 +515,17 @@ def _run_record(
         "env_seed": seeds.env_seed,
         "agent_seed": seeds.agent_seed,
     }
+    if experiment.evaluation is not None:
+        epath = eval_path(out, label, k)
+        record["eval_file"] = str(epath.relative_to(out))
+        record["eval_sha256"] = (
+            sha256_of(epath)
+            if result is None or result.eval_csv is None
+            else _sha256_text(result.eval_csv)
+        )
+        record["eval_seed"] = _eval_seed(experiment, k)
+        if result is not None and result.final_eval_return is not None:
+            record["final_eval_return"] = result.final_eval_return
     if result is not None:
         # No windowed rate here: the window may change on a resume; the summary has the rates.
         record["seconds"] = round(result.seconds, 3)
@@ -694,6 +743,8 @@ def _run_locked(
             with contextlib.closing(runner.run(plan, on_progress)) as results:
                 for result in results:
                     path = run_path(out, result.label, result.run)
+                    if result.eval_csv is not None:  # first: a run CSV vouches for both
+                        atomic_write(eval_path(out, result.label, result.run), result.eval_csv)
                     atomic_write(path, result.csv)
                     run_log.append(
                         _run_record(experiment, result.label, result.run, path, out, result)

@@ -167,8 +167,34 @@ def load_runs(out: Path, experiment: Experiment) -> dict[str, list[dict[str, np.
                     f"{path.relative_to(out)} in {out} is damaged ({problem}); run the "
                     "experiment again with the same --out to recompute it"
                 )
-            runs[system.label].append(read_run(path))
+            data = read_run(path)
+            if experiment.evaluation is not None:
+                data.update(_evaluation_columns(out, experiment, system.label, k, records))
+            runs[system.label].append(data)
     return runs
+
+
+def _evaluation_columns(out: Path, experiment: Experiment, label: str, k: int, records) -> dict:
+    """Run ``k``'s greedy evaluations as ``eval_*`` columns (one row per evaluation)."""
+    from flfalcon.experiments.greedy import eval_path, read_eval
+    from flfalcon.experiments.storage import sha256_of
+
+    path = eval_path(out, label, k)
+    record = records.get((label, k)) or {}
+    if not path.exists() or (
+        record.get("eval_sha256") is not None and sha256_of(path) != record["eval_sha256"]
+    ):
+        raise DamagedFile(
+            f"{path.relative_to(out)} in {out} is missing or damaged; run the experiment again "
+            "with the same --out to recompute it"
+        )
+    data = read_eval(path)
+    return {
+        "eval_trial": data["trial"],
+        "eval_steps": data["steps"],
+        "eval_return": data["mean_return"],
+        "eval_success_rate": data["success_rate"],
+    }
 
 
 def _finite(values: list[float]) -> list[float]:
@@ -225,7 +251,39 @@ def summarize(
             str(experiment.trials),
             _finite([windowed_rate_at(d["exploitation_rate"], experiment.trials, w) for d in data]),
         )
+        if experiment.evaluation is not None:
+            _evaluation_rows(experiment, data, row)
     return rows
+
+
+def eval_threshold(experiment: Experiment) -> float | None:
+    """The return the evaluation's steps-to-threshold counts to: Gymnasium's
+    ``reward_threshold`` of the environment, if it defines one."""
+    from flfalcon.experiments.classic import reward_threshold
+
+    return reward_threshold(experiment)
+
+
+def steps_to_eval_threshold(d: dict[str, np.ndarray], threshold: float) -> int | None:
+    """Environment steps of training before the first evaluation whose mean return reaches
+    ``threshold``; None if none does."""
+    hits = np.flatnonzero(d["eval_return"] >= threshold)
+    return int(d["eval_steps"][hits[0]]) if hits.size else None
+
+
+def _evaluation_rows(experiment: Experiment, data, row) -> None:
+    """The greedy evaluation's cells: final mean return, area under the curve (the mean over
+    evaluations), final success rate, and the steps to the env's reward threshold."""
+    from flfalcon.experiments.greedy import area_under_curve
+
+    at = str(experiment.trials)
+    row("eval_return", at, [float(d["eval_return"][-1]) for d in data])
+    row("eval_auc", at, [area_under_curve(d["eval_return"]) for d in data])
+    row("eval_success_rate", at, _finite([float(d["eval_success_rate"][-1]) for d in data]))
+    threshold = eval_threshold(experiment)
+    if threshold is not None:
+        steps = [steps_to_eval_threshold(d, threshold) for d in data]
+        row("eval_steps_to_threshold", f"{threshold:g}", [float(v) for v in steps if v is not None])
 
 
 def _fmt(x: float) -> str:
@@ -240,7 +298,7 @@ def summary_csv(rows: list[SummaryRow]) -> str:
     writer.writerow(SUMMARY_FIELDS)
     for r in rows:
         s = r.stat
-        if r.metric == "first_trial_reaching" and s.n == 0:
+        if r.metric in ("first_trial_reaching", "eval_steps_to_threshold") and s.n == 0:
             stats = ["never" if r.runs else "NA"] * 4
         else:
             stats = [_fmt(s.mean), _fmt(s.std), _fmt(s.ci_low), _fmt(s.ci_high)]
@@ -327,7 +385,49 @@ def summary_markdown(experiment: Experiment, rows: list[SummaryRow]) -> str:
         expl = by[(s.label, "final_exploitation_rate", str(e.trials))]
         cells += [_row_cell(pop, digits=0), _row_cell(expl, 100)]
         lines.append(f"| {_table_text(s.name)} | " + " | ".join(cells) + " |")
+    if e.evaluation is not None:
+        lines += _evaluation_markdown(e, by)
     return "\n".join(lines) + "\n"
+
+
+def _evaluation_markdown(e: Experiment, by: dict) -> list[str]:
+    threshold = next((at for (_, metric, at) in by if metric == "eval_steps_to_threshold"), None)
+    lines = [
+        "",
+        "## Greedy evaluation",
+        "",
+        f"Every {e.evaluation.every} trials and after the last, {e.evaluation.episodes} "
+        "episodes with exploration off, on evaluation seeds of each run's own. Area: the mean "
+        "return over all evaluations (the area under the evaluation curve per evaluation)."
+        + (
+            f" Steps: environment steps of training before the first evaluation whose mean "
+            f"return reaches {threshold}; (k/n) = runs that got there."
+            if threshold is not None
+            else ""
+        ),
+        "",
+        "| System | final mean return | area under the curve | final success rate (%) |"
+        + (" steps to threshold |" if threshold is not None else ""),
+        "|---|---:|---:|---:|" + ("---:|" if threshold is not None else ""),
+    ]
+    at = str(e.trials)
+    for s in e.systems:
+        cells = [
+            _row_cell(by[(s.label, "eval_return", at)], digits=2),
+            _row_cell(by[(s.label, "eval_auc", at)], digits=2),
+            _row_cell(by[(s.label, "eval_success_rate", at)], 100),
+        ]
+        if threshold is not None:
+            r = by[(s.label, "eval_steps_to_threshold", threshold)]
+            if r.runs == 0:
+                cells.append("no data")
+            elif r.stat.n == 0:
+                cells.append("never")
+            else:
+                cell = _row_cell(r, digits=0)
+                cells.append(cell if r.stat.n == r.runs else f"{cell} ({r.stat.n}/{r.runs})")
+        lines.append(f"| {_table_text(s.name)} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def write_summary(

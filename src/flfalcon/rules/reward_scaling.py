@@ -64,6 +64,9 @@ class RewardMap(tuple):
     def __new__(cls, scale: float, offset: float, low: float, high: float):
         return super().__new__(cls, (scale, offset, low, high))
 
+    def __getnewargs__(self):  # so that copy and pickle rebuild it from its four numbers
+        return tuple(self)
+
     scale = property(lambda self: self[0])
     offset = property(lambda self: self[1])
     low = property(lambda self: self[2])
