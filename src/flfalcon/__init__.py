@@ -68,4 +68,15 @@ __all__ = [
     "make_agent",
     "paper_name",
     "preset_switches",
+    "tune",
 ]
+
+
+def __getattr__(name: str):
+    # flfalcon.tune (flfalcon.experiments.tuning.tune), imported only when asked for: it
+    # belongs to the experiments layer, and its Optuna is an extra (flfalcon[tune]).
+    if name == "tune":
+        from flfalcon.experiments.tuning import tune
+
+        return tune
+    raise AttributeError(f"module 'flfalcon' has no attribute {name!r}")

@@ -9,6 +9,7 @@
     flfalcon plot DIR            redraw the figures from the stored runs
     flfalcon summary DIR         rewrite summary.csv / summary.md from the stored runs
     flfalcon agents              the presets and their switches
+    flfalcon tune EXPERIMENT --system LABEL [--space FILE] [--trials N] ...   (flfalcon[tune])
     flfalcon train ENV_ID --agent NAME --trials N --save model.npz
     flfalcon play model.npz [--episodes K] [--render ansi|gif] [--out FILE]
     flfalcon demo
@@ -270,6 +271,72 @@ def cmd_summary(args) -> int:
     csv_path, md_path = write_summary(Path(args.dir), experiment)
     print(md_path.read_text(encoding="utf-8"))
     print(f"summary: {csv_path}, {md_path}", file=sys.stderr)
+    return EXIT_OK
+
+
+def _experiment_path(name: str) -> Path:
+    """A path, or a shipped experiment: ``minefield``, ``classic/cartpole``."""
+    path = Path(name)
+    if path.exists() or name.endswith(".toml"):
+        return path
+    from flfalcon.experiments import experiment_file
+    from flfalcon.experiments.classic import classic_files
+
+    if name.startswith("classic/"):
+        for p in classic_files():
+            if p.stem == name.split("/", 1)[1]:
+                return p
+    return experiment_file(name)  # a ConfigError naming the shipped ones
+
+
+def _seed_list(text: str | None) -> list[int] | None:
+    if text is None:
+        return None
+    try:
+        seeds = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise UsageError(
+            f"--sweep-seeds must be integers separated by commas, got {text!r}"
+        ) from None
+    return seeds
+
+
+def cmd_tune(args) -> int:
+    try:
+        import optuna  # noqa: F401
+    except ImportError:
+        raise UsageError("flfalcon tune needs Optuna: pip install 'flfalcon[tune]'") from None
+    from flfalcon.experiments.tuning import OBJECTIVE_TEXT, tune
+
+    path = _experiment_path(args.experiment)
+    report = tune(
+        path,
+        args.system,
+        space=args.space,
+        out=args.out,
+        n_trials=args.trials,
+        sweep_seeds=_seed_list(args.sweep_seeds),
+        sampler=args.sampler,
+        pruner=args.pruner,
+        seed=args.seed,
+        storage=args.storage,
+        study_name=args.study_name,
+        workers=args.workers,
+        backend=args.backend,
+        trials=args.run_trials,
+        progress=not args.no_progress,
+        command="flfalcon " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["tune"] else "",
+    )
+    print(report.summary.read_text(encoding="utf-8"))
+    print(
+        f"study {report.study_name}: {report.n_complete} complete, {report.n_pruned} pruned, "
+        f"{report.n_failed} failed trials in {report.storage}",
+        file=sys.stderr,
+    )
+    if report.best_value is not None:
+        print(f"best objective {report.best_value:.6g} ({OBJECTIVE_TEXT})", file=sys.stderr)
+        print(f"settings: {report.settings}", file=sys.stderr)
+    print(f"trials: {report.trials_csv}", file=sys.stderr)
     return EXIT_OK
 
 
@@ -638,6 +705,42 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("dir", metavar="DIR")
     p.set_defaults(func=cmd_summary)
+
+    p = sub.add_parser(
+        "tune",
+        help="tune a system's hyperparameters on an experiment's environment (Optuna)",
+        description="Search a system's hyperparameters with Optuna on the environment and "
+        "protocol of an experiment file (or a shipped one: minefield, classic/cartpole, ...). "
+        "Objective: the mean over the sweep seeds (at least 3, apart from the experiment's "
+        "seed) of the area under the greedy-evaluation curve. The study is stored (default "
+        "DIR/study.journal) and resumes when the same command runs again. Outputs: "
+        "DIR/best.toml, DIR/trials.csv, DIR/importances.csv, DIR/study.md. Needs "
+        "flfalcon[tune].",
+    )
+    p.add_argument("experiment", metavar="EXPERIMENT", help="an experiment file or a shipped name")
+    p.add_argument("--system", required=True, metavar="LABEL", help="the system to tune")
+    p.add_argument(
+        "--space", metavar="FILE", help="a search space (TOML); default: the family's shipped one"
+    )
+    p.add_argument("--trials", type=_positive_int, default=20, help="finished trials (default 20)")
+    p.add_argument(
+        "--run-trials", type=_positive_int, help="training trials per run (default: the file's)"
+    )
+    p.add_argument(
+        "--sweep-seeds", metavar="S,S,S", help="default: the file's seed + 1000, 1001, 1002"
+    )
+    p.add_argument("--sampler", choices=("tpe", "random"), default="tpe")
+    p.add_argument("--pruner", choices=("median", "none"), default="median")
+    p.add_argument("--seed", type=_non_negative_int, default=0, help="the sampler's seed")
+    p.add_argument("--storage", metavar="URL", help="an Optuna storage URL or a journal file")
+    p.add_argument("--study-name", metavar="NAME", help="default: <experiment>-<system>")
+    p.add_argument("--out", metavar="DIR", help="default results/tune-<experiment>-<system>")
+    p.add_argument(
+        "--workers", type=_positive_int, default=1, help="processes working on the study"
+    )
+    p.add_argument("--backend", choices=("local", "ray"), default="local")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_tune)
 
     p = sub.add_parser(
         "agents",

@@ -347,7 +347,7 @@ def preset_config(name: str, **overrides) -> FalconConfig | QLearningConfig | No
     return config_class(**{**preset.switches, **overrides})
 
 
-def make_agent(name: str, env: gym.Env, seed: int = 0, **overrides) -> Agent:
+def make_agent(name: str, env: gym.Env, seed: int = 0, tuned: bool = False, **overrides) -> Agent:
     """Build the preset ``name`` for ``env``: ``make_agent("fl-falcon-polarizedq", env)``.
 
     ``overrides`` set any parameter of the preset by its readable name, e.g.
@@ -363,8 +363,23 @@ def make_agent(name: str, env: gym.Env, seed: int = 0, **overrides) -> Agent:
     learning step whose ``info`` has no ``"polarity"``. The warning waits for that step because
     only stepping shows whether an env gives the key; an env that gives it on every step never
     warns, declared or not.
+
+    ``tuned=True`` starts from the shipped tuned settings of ``name`` on ``env``'s id
+    (``flfalcon/experiments/presets/tuned/<env>/<name>.toml``, :mod:`flfalcon.agents.tuned`),
+    says in one line on stderr where they came from, and raises ``ValueError`` for an env id
+    with none; overrides still win. Without it, the paper's domains keep Table I's values.
     """
     preset = get_preset(name)
+    source = None
+    if tuned:
+        import sys
+
+        from flfalcon.agents.tuned import tuned_settings
+
+        spec = getattr(env, "spec", None)
+        source = tuned_settings(name, None if spec is None else spec.id)
+        overrides = {**source.overrides, **overrides}
+        print(source.describe(), file=sys.stderr)
     if preset.kind == "sb3":  # imported here only: the core install has no torch
         from flfalcon.agents.sb3_adapter import make_sb3_agent
 
@@ -382,6 +397,8 @@ def make_agent(name: str, env: gym.Env, seed: int = 0, **overrides) -> Agent:
         ):
             agent.warn_without_polarity(missing_polarity_message(name, config))
     agent.preset = name
+    if source is not None:
+        agent.tuned_from = str(source.path)
     spec = getattr(env, "spec", None)
     if spec is not None:
         kwargs = {k: v for k, v in spec.kwargs.items() if k != "render_mode"}

@@ -21,6 +21,9 @@ user's own. The schema, with the shipped defaults::
     preset = "fl-falcon-polarizedq"         # default: the label
     name = "FL-FALCON-PolarizedQ"           # legend name; default: the preset's paper name
     overrides = { }                         # make_agent keyword arguments, by readable name
+    tuned = false                           # true: start from the shipped tuned settings of
+                                            # the preset on this environment; or a settings
+                                            # file's path (a study's best.toml)
 
     [[figures]]
     name = "fig3_success_rate"              # figures/<name>.png
@@ -425,7 +428,7 @@ def _is_paper_domain_id(env_id: str) -> bool:
     return bool(getattr(creator, "paper_domain", False))
 
 
-def _system(label: str, table: Any) -> SystemSpec:
+def _system(label: str, table: Any, env_id: str = "") -> SystemSpec:
     where = f"systems.{label}"
     _name_length("system label", label)
     if not _LABEL.match(label):
@@ -433,14 +436,40 @@ def _system(label: str, table: Any) -> SystemSpec:
             f"system label {label!r} must start with a letter or digit and hold only letters, "
             "digits, '.', '_' and '-' (it names a directory)"
         )
-    _check_keys(table, {"preset", "name", "overrides"}, where)
+    _check_keys(table, {"preset", "name", "overrides", "tuned"}, where)
     preset = _string(f"{where}.preset", table.get("preset", label))
     name = _string(f"{where}.name", table.get("name", paper_name(preset)))
     overrides = table.get("overrides", {})
     if not isinstance(overrides, dict):
         raise ConfigError(f"{where}.overrides must be a table, got {overrides!r}")
     overrides = _plain(f"{where}.overrides", overrides)
+    if "tuned" in table:
+        overrides = {**_tuned_overrides(where, preset, env_id, table["tuned"]), **overrides}
     return SystemSpec(label=label, preset=preset, name=name, overrides=dict(overrides))
+
+
+def _tuned_overrides(where: str, preset: str, env_id: str, value: Any) -> dict[str, Any]:
+    """``tuned = true``: the shipped tuned settings of the preset on the environment;
+    ``tuned = "FILE"``: a settings file (a study's best.toml). Overrides win over both."""
+    from flfalcon.agents.tuned import read_settings_file, tuned_settings
+
+    try:
+        if value is True:
+            return dict(tuned_settings(preset, env_id).overrides)
+        if value is False:
+            return {}
+        if not isinstance(value, str):
+            raise ValueError(f"must be true, false or a settings file's path, got {value!r}")
+        settings = read_settings_file(value)
+    except ValueError as e:
+        raise ConfigError(f"{where}.tuned: {e}") from None
+    made_for = (settings.tuned.get("preset", preset), settings.tuned.get("env_id", env_id))
+    if made_for != (preset, env_id):
+        raise ConfigError(
+            f"{where}.tuned: {value} holds settings of {made_for[0]} on {made_for[1]}, not of "
+            f"{preset} on {env_id}"
+        )
+    return _plain(f"{where}.tuned", dict(settings.overrides))
 
 
 def _figure(i: int, table: Any) -> FigureSpec:
@@ -568,7 +597,7 @@ def parse_experiment(data: dict[str, Any], default_name: str = "experiment") -> 
     systems_table = data["systems"]
     if not isinstance(systems_table, dict) or not systems_table:
         raise ConfigError("systems must hold at least one [systems.<label>] table")
-    systems = tuple(_system(label, table) for label, table in systems_table.items())
+    systems = tuple(_system(label, table, env_id) for label, table in systems_table.items())
 
     figures_list = data.get("figures", [])
     if not isinstance(figures_list, list):
