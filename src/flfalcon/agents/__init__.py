@@ -4,6 +4,7 @@ from flfalcon.agents.base import TRIAL_FIELDS, Agent, TrainingHistory, TrialReco
 from flfalcon.agents.baselines import QLearningAgent, QLearningConfig, RandomAgent
 from flfalcon.agents.config import FalconConfig
 from flfalcon.agents.encoding import ObservationEncoder
+from flfalcon.agents.evaluation import evaluate_policy
 from flfalcon.agents.falcon import FalconAgent, Rule
 from flfalcon.agents.persistence import ModelFileError, load_agent, save_agent
 from flfalcon.agents.presets import (
@@ -17,6 +18,7 @@ from flfalcon.agents.presets import (
     preset_config,
     preset_switches,
 )
+from flfalcon.agents.success import episode_success
 
 __all__ = [
     "PRESETS",
@@ -35,6 +37,8 @@ __all__ = [
     "TrainingHistory",
     "TrialRecord",
     "env_reports_polarity",
+    "episode_success",
+    "evaluate_policy",
     "load_agent",
     "make_agent",
     "needs_polarity",

@@ -175,8 +175,12 @@ class QLearningAgent(Agent):
         return self.random_valid_action(mask)
 
     def _predict(self, obs, info: dict | None = None, deterministic: bool = True) -> int:
+        """The greedy action (ties to the lowest), or with ``deterministic=False`` the
+        ε-greedy choice of :meth:`act` (ties at random), learning nothing."""
         self._check(obs)
         mask = action_mask_of(info, self.n_actions)
+        if not deterministic and self.rng.random() < self._epsilon:
+            return self.random_valid_action(mask)
         action, known = self._greedy(obs, mask, deterministic)
         if known:
             return action
@@ -255,6 +259,7 @@ class RandomAgent(Agent):
         return self.random_valid_action(action_mask_of(info, self.n_actions))
 
     def _predict(self, obs, info: dict | None = None, deterministic: bool = True) -> int:
+        """A uniformly random valid action, whatever ``deterministic``: that is its policy."""
         self._check(obs)
         return self.random_valid_action(action_mask_of(info, self.n_actions))
 

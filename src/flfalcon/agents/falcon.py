@@ -511,13 +511,18 @@ class FalconAgent(Agent):
         return node, action, ties
 
     def _predict(self, obs, info: dict | None = None, deterministic: bool = True) -> int:
-        """The greedy action from existing knowledge, without exploration or learning.
+        """The agent's action in ``obs`` from existing knowledge, learning nothing.
 
-        With ``deterministic=True`` ties go to the lowest action and, where Direct Code Access
-        finds nothing valid, the valid action with the highest Q(s, a) is taken; otherwise both
-        are drawn at random from the agent's generator.
+        ``deterministic=True``: the greedy action; ties go to the lowest action and, where
+        Direct Code Access finds nothing valid, the valid action with the highest Q(s, a) is
+        taken. ``deterministic=False``: the exploring policy of :meth:`act`, ε-greedy over the
+        valid actions at the current ε (the exploration strategy with probability ε, else the
+        greedy action with ties drawn at random, or the exploration strategy where knowledge
+        recommends nothing valid), drawn from the agent's generator.
         """
         mask = action_mask_of(info, self.n_actions)
+        if not deterministic and self.rng.random() < self._epsilon:
+            return self._explore(obs, mask)
         if self.config.action_selection == "q_values":
             return self._best_q_action(obs, mask, deterministic)
         node = self._direct_code_access(obs)
@@ -526,7 +531,7 @@ class FalconAgent(Agent):
             if mask[action]:
                 return action
         if not deterministic:
-            return self.random_valid_action(mask)
+            return self._explore(obs, mask)
         q = np.where(mask, self.q_values(obs), -np.inf) if mask.any() else self.q_values(obs)
         return int(np.argmax(q))
 

@@ -11,7 +11,7 @@ from typing import Any
 
 import gymnasium as gym
 
-from flfalcon.agents.base import Agent
+from flfalcon.agents.base import Agent, check_single_env
 from flfalcon.agents.baselines import QLearningAgent, QLearningConfig, RandomAgent
 from flfalcon.agents.config import FalconConfig
 from flfalcon.agents.falcon import FalconAgent
@@ -369,6 +369,7 @@ def make_agent(name: str, env: gym.Env, seed: int = 0, tuned: bool = False, **ov
     says in one line on stderr where they came from, and raises ``ValueError`` for an env id
     with none; overrides still win. Without it, the paper's domains keep Table I's values.
     """
+    check_single_env(env)
     preset = get_preset(name)
     source = None
     if tuned:

@@ -6,10 +6,11 @@ this module is imported only when an ``sb3-*`` preset is built (``pip install "f
 
 What it does, and why:
 
-- **The budget is in trials.** SB3 trains for a number of environment steps; here ``learn(env,
-  trials)`` trains until ``trials`` episodes have ended (a callback watches every step and stops
-  SB3 at the end of the last one), and records each finished episode as a
-  :class:`~flfalcon.agents.base.TrialRecord`, like every other agent.
+- **The budget is in trials or in steps, and episodes are whole.** ``learn(env, trials=N)``
+  trains until N episodes have ended, ``learn(env, total_timesteps=N)`` until the episode in
+  which the step count reaches N has ended (a callback watches every step and stops SB3 there),
+  as for every other agent; each finished episode is recorded as a
+  :class:`~flfalcon.agents.base.TrialRecord`.
 - **The same environment seeds.** SB3 wraps the environment in a one-env ``DummyVecEnv``. Its
   first reset gets ``learn``'s ``seed`` and every later reset is unseeded, which is exactly what
   :meth:`Agent.learn` does; so with the runner's common random numbers run *k* of a deep learner
@@ -43,7 +44,6 @@ import ast
 import copy
 import inspect
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import resources
 from typing import Any
@@ -52,13 +52,14 @@ import gymnasium as gym
 import numpy as np
 
 from flfalcon.agents.base import (
-    SUCCESS,
-    TIMEOUT,
     Agent,
     TrainingHistory,
     TrialRecord,
     action_mask_of,
-    outcome_of,
+    as_callback,
+    check_single_env,
+    training_budget,
+    trial_outcome,
 )
 
 __all__ = [
@@ -457,20 +458,31 @@ class SB3Agent(Agent):
     def learn(
         self,
         env: gym.Env,
-        trials: int,
-        callback: Callable[[TrialRecord], bool | None] | None = None,
+        trials: int | None = None,
+        total_timesteps: int | None = None,
+        callback=None,
         progress: bool = False,
         seed: int | None = None,
+        max_trial_steps: int | None = None,
     ) -> TrainingHistory:
-        """Train for ``trials`` episodes; one :class:`TrialRecord` per episode.
+        """Train for ``trials`` episodes or ``total_timesteps`` steps; one record per episode.
 
-        ``seed`` seeds the environment's first reset, as in :meth:`Agent.learn`. A further
-        ``learn`` call continues the same model, environment state and step count.
+        The arguments are :meth:`Agent.learn`'s: exactly one budget, and a step budget ends at
+        the end of the episode in which the count reaches it. ``seed`` seeds the environment's
+        first reset. A further ``learn`` call continues the same model, environment state and
+        step count. ``max_trial_steps`` is accepted for the signature's sake and must be None:
+        the episode's end is the environment's own.
         """
-        if isinstance(trials, bool) or int(trials) < 0:
-            raise ValueError(f"trials must be a non-negative integer, got {trials!r}")
+        check_single_env(env)
+        budget, in_steps = training_budget(trials, total_timesteps)
+        if max_trial_steps is not None:
+            raise ValueError(
+                f"{self.preset} takes no max_trial_steps: its episodes end as the environment "
+                "ends them (wrap it in gymnasium.wrappers.TimeLimit to cap them)"
+            )
+        callbacks = as_callback(callback)
         history = TrainingHistory()
-        if int(trials) == 0:
+        if budget == 0:
             return history
         _torch_single_thread()
         if env is not self._env:
@@ -478,33 +490,41 @@ class SB3Agent(Agent):
             self._learned_once = False
         if seed is not None:
             self._vec_env.seed(int(seed))
-        recorder = _make_recorder(self, int(trials), history, callback, progress)
-        self.model.learn(
-            total_timesteps=_NO_STEP_LIMIT,
-            callback=recorder,
-            reset_num_timesteps=not self._learned_once,
-        )
-        self._learned_once = True
-        recorder.close()
+        recorder = _make_recorder(self, budget, in_steps, history, callbacks, progress)
+        if callbacks is not None:
+            callbacks.on_training_start(self, env)
+        try:
+            self.model.learn(
+                total_timesteps=_NO_STEP_LIMIT,
+                callback=recorder,
+                reset_num_timesteps=not self._learned_once,
+            )
+        finally:
+            self._learned_once = True
+            recorder.close()
+            if callbacks is not None:
+                callbacks.on_training_end()
         return history
 
 
-def _make_recorder(agent: SB3Agent, trials, history, callback, progress):
+def _make_recorder(agent: SB3Agent, budget, in_steps, history, callbacks, progress):
     from stable_baselines3.common.callbacks import BaseCallback
 
     class TrialRecorder(BaseCallback):
-        """Turns SB3's steps into trials; stops SB3 once ``trials`` episodes have ended."""
+        """Turns SB3's steps into trials; stops SB3 at the end of the episode that spends the
+        budget (``budget`` episodes, or steps when ``in_steps``)."""
 
         def __init__(self) -> None:
             super().__init__(verbose=0)
             self.steps = 0
+            self.steps_done = 0
             self.episode_return = 0.0
             self.epsilon = math.nan
             self.bar = None
             if progress:
                 from tqdm.auto import tqdm
 
-                self.bar = tqdm(total=trials, unit="trial")
+                self.bar = tqdm(total=budget, unit="step" if in_steps else "trial")
 
         def _on_step(self) -> bool:
             if self.steps == 0:  # the rate this trial's first action was chosen with
@@ -522,12 +542,14 @@ def _make_recorder(agent: SB3Agent, trials, history, callback, progress):
                 return True
             info = self.locals["infos"][0]
             truncated = bool(info.get("TimeLimit.truncated", False))
-            outcome = outcome_of(info, not truncated, truncated, reward) or TIMEOUT
+            outcome, success = trial_outcome(
+                agent._env, info, not truncated, truncated, reward, self.episode_return
+            )
             agent._trials_done += 1
             record = TrialRecord(
                 trial=agent._trials_done,
                 outcome=outcome,
-                success=outcome == SUCCESS,
+                success=success,
                 steps=self.steps,
                 episode_return=self.episode_return,
                 code_population=math.nan,
@@ -536,12 +558,13 @@ def _make_recorder(agent: SB3Agent, trials, history, callback, progress):
                 reward_vigilance=math.nan,
             )
             history.append(record)
-            self.steps, self.episode_return = 0, 0.0
+            self.steps_done += self.steps
             if self.bar is not None:
-                self.bar.update(1)
-            if callback is not None and callback(record) is False:
+                self.bar.update(min(self.steps, budget - self.bar.n) if in_steps else 1)
+            self.steps, self.episode_return = 0, 0.0
+            if callbacks is not None and callbacks.on_trial_end(record) is False:
                 return False
-            return len(history) < trials
+            return (self.steps_done if in_steps else len(history)) < budget
 
         def close(self) -> None:
             if self.bar is not None:

@@ -110,8 +110,8 @@ def sha256_of(path: Path) -> str:
 
 
 def _format_value(name: str, value: Any) -> str:
-    if name == "success":
-        return "1" if value else "0"
+    if name == "success":  # an empty cell: the env has no known notion of success
+        return "" if value is None else "1" if value else "0"
     if name in _INT_FIELDS:
         return str(int(value))
     if name in _COUNT_FIELDS:
@@ -124,7 +124,8 @@ def _format_value(name: str, value: Any) -> str:
 def csv_text(records: Iterable[TrialRecord]) -> str:
     """The run CSV: a header of ``TRIAL_FIELDS``, then one row per trial, ``\\n`` line ends.
 
-    ``success`` is written 1/0 (so a column mean is a rate); floats use ``repr``. ``nan`` marks
+    ``success`` is written 1/0 (so a column mean is a rate), or left empty where the env has no
+    known notion of success; floats use ``repr``. ``nan`` marks
     a column without meaning for the system: the baselines' reward vigilance; a deep-RL
     learner's code population, exploitation rate and reward vigilance (and epsilon for PPO).
     """
@@ -137,7 +138,8 @@ def csv_text(records: Iterable[TrialRecord]) -> str:
 
 
 def read_run(path: str | Path) -> dict[str, np.ndarray]:
-    """A run CSV as columns: ``success`` as bool, trial and steps as int, outcome as str, the
+    """A run CSV as columns: ``success`` as bool (as float, NaN for an empty cell, if any is
+    empty), trial and steps as int, outcome as str, the
     rest as float (``code_population`` too, as it may be ``nan``).
 
     Anything that is not such a CSV (a cut line, a garbage row, a NUL, trials out of order)
@@ -164,7 +166,7 @@ def _read_run(path: Path) -> dict[str, np.ndarray]:
     out: dict[str, np.ndarray] = {}
     for name, values in zip(TRIAL_FIELDS, columns, strict=True):
         if name == "success":
-            out[name] = np.array([v == "1" for v in values], dtype=bool)
+            out[name] = _success_column(values)
         elif name in _INT_FIELDS:
             out[name] = np.array(values, dtype=np.int64)
         elif name in _FLOAT_FIELDS or name in _COUNT_FIELDS:
@@ -174,6 +176,13 @@ def _read_run(path: Path) -> dict[str, np.ndarray]:
     if not np.array_equal(out["trial"], np.arange(1, len(rows) + 1)):
         raise ValueError("the trial column is not 1, 2, 3, ...")
     return out
+
+
+def _success_column(values) -> np.ndarray:
+    """The success cells as booleans; as floats (1.0, 0.0, NaN) if any is empty (unknown)."""
+    if "" not in values:
+        return np.array([v == "1" for v in values], dtype=bool)
+    return np.array([math.nan if v == "" else float(v == "1") for v in values])
 
 
 def verify_run(path: Path, trials: int, record: dict[str, Any] | None) -> str | None:

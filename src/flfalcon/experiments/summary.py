@@ -12,6 +12,10 @@ Definitions (window ``w`` is the experiment's window, 100 for the minefield):
   and the table says how many did. A system with no complete run has "no data" (NA in the CSV).
 - **Final code population**: the code population after the last trial (not windowed).
 - **Final exploitation rate**: the windowed exploitation rate at the last trial.
+- An empty success cell in a run CSV (read as NaN) means the environment has no known notion of
+  success (:func:`~flfalcon.agents.success.episode_success`): rates are over the known trials,
+  first trials over the runs whose success is known throughout; with none known the cell reads
+  NA in the CSV and "–" in the table.
 - A NaN in a run's column means the column has no meaning for that system (a deep-RL learner's
   code population or exploitation rate); such runs are left out of that cell, which reads NA.
 - For each: the mean over runs, the sample standard deviation (``ddof=1``; NA for one run) and a
@@ -78,11 +82,25 @@ def _window_counts(success: np.ndarray, window: int) -> np.ndarray:
 
 
 def windowed_rate_at(values: np.ndarray, trial: int, window: int) -> float:
-    """The windowed mean at 1-based ``trial``; NaN beyond the run."""
+    """The windowed mean at 1-based ``trial``; NaN beyond the run.
+
+    A success column may hold NaN for trials of unknown success (an env with no known notion
+    of it): the mean is over the window's known trials, NaN when none is known.
+    """
     if trial < 1 or trial > len(values):
         return math.nan
     lo = max(trial - window, 0)
-    return float(np.mean(np.asarray(values[lo:trial], dtype=np.float64)))
+    x = np.asarray(values[lo:trial], dtype=np.float64)
+    if np.asarray(values).dtype == np.bool_:  # every success known: the mean as it always was
+        return float(np.mean(x))
+    known = x[~np.isnan(x)]
+    return float(np.mean(known)) if known.size else math.nan
+
+
+def success_known(success: np.ndarray) -> bool:
+    """Whether every trial of a run's success column is known (no NaN, as an old CSV)."""
+    success = np.asarray(success)
+    return success.dtype == np.bool_ or not np.isnan(success.astype(float)).any()
 
 
 def first_trial_reaching(success: np.ndarray, threshold: float, window: int) -> int | None:
@@ -144,6 +162,13 @@ class SummaryRow:
     #: (:mod:`flfalcon.experiments.aggregates`); None without values. Shown in summary.md
     #: beside the mean, not written to summary.csv, whose columns stay as they were.
     iqm: Estimate | None = None
+    #: Runs whose success is known in every trial, for a first-trial cell (None: all of them).
+    known_runs: int | None = None
+
+    @property
+    def success_unknown(self) -> bool:
+        """Whether the cell is about success and no run's success is known."""
+        return self.runs > 0 and self.known_runs == 0
 
 
 def load_runs(out: Path, experiment: Experiment) -> dict[str, list[dict[str, np.ndarray]]]:
@@ -220,7 +245,14 @@ def summarize(
         data = runs.get(system.label, [])
         n_runs = len(data)
 
-        def row(metric: str, at: str, values: list[float], system=system, n_runs=n_runs):
+        def row(
+            metric: str,
+            at: str,
+            values: list[float],
+            system=system,
+            n_runs=n_runs,
+            known_runs: int | None = None,
+        ):
             iqm = interval_estimate(values, "iqm", resamples, seed) if values else None
             rows.append(
                 SummaryRow(
@@ -231,14 +263,24 @@ def summarize(
                     n_runs,
                     describe(values, resamples, seed),
                     iqm,
+                    known_runs,
                 )
             )
 
+        # Success unknown (an env without a notion of it): the run adds nothing to the rates,
+        # and a first trial is taken only over runs whose every trial's success is known.
         for t in checkpoints_of(experiment):
-            row("success_rate", str(t), [windowed_rate_at(d["success"], t, w) for d in data])
+            rates = [windowed_rate_at(d["success"], t, w) for d in data]
+            row("success_rate", str(t), _finite(rates))
+        known = [d for d in data if success_known(d["success"])]
         for threshold in experiment.summary.thresholds:
-            firsts = [first_trial_reaching(d["success"], threshold, w) for d in data]
-            row("first_trial_reaching", f"{threshold:g}", [f for f in firsts if f is not None])
+            firsts = [first_trial_reaching(d["success"], threshold, w) for d in known]
+            row(
+                "first_trial_reaching",
+                f"{threshold:g}",
+                [f for f in firsts if f is not None],
+                known_runs=len(known),
+            )
         # NaN marks a column without meaning for the system (a network's code population):
         # such runs contribute nothing, so the cell reads NA rather than a made-up number.
         row(
@@ -299,16 +341,22 @@ def summary_csv(rows: list[SummaryRow]) -> str:
     for r in rows:
         s = r.stat
         if r.metric in ("first_trial_reaching", "eval_steps_to_threshold") and s.n == 0:
-            stats = ["never" if r.runs else "NA"] * 4
+            stats = ["never" if r.runs and not r.success_unknown else "NA"] * 4
         else:
             stats = [_fmt(s.mean), _fmt(s.std), _fmt(s.ci_low), _fmt(s.ci_high)]
         writer.writerow([r.system, r.name, r.metric, r.at, r.runs, s.n, *stats])
     return buffer.getvalue()
 
 
-def _cell(s: Statistic, scale: float = 1.0, digits: int = 1, iqm: Estimate | None = None) -> str:
+def _cell(
+    s: Statistic,
+    scale: float = 1.0,
+    digits: int = 1,
+    iqm: Estimate | None = None,
+    unknown: str = "NA",
+) -> str:
     if s.n == 0:
-        return "NA"
+        return unknown
     text = f"{s.mean * scale:.{digits}f}"
     if not math.isnan(s.std):
         text += f" ± {s.std * scale:.{digits}f}"
@@ -321,8 +369,8 @@ def _cell(s: Statistic, scale: float = 1.0, digits: int = 1, iqm: Estimate | Non
     return text
 
 
-def _row_cell(r: SummaryRow, scale: float = 1.0, digits: int = 1) -> str:
-    return _cell(r.stat, scale, digits, r.iqm)
+def _row_cell(r: SummaryRow, scale: float = 1.0, digits: int = 1, unknown: str = "NA") -> str:
+    return _cell(r.stat, scale, digits, r.iqm, unknown)
 
 
 def _table_text(text: str) -> str:
@@ -355,7 +403,11 @@ def summary_markdown(experiment: Experiment, rows: list[SummaryRow]) -> str:
     ]
     for s in e.systems:
         runs = by[(s.label, "success_rate", str(points[0]))].runs
-        cells = [_row_cell(by[(s.label, "success_rate", str(t))], 100) for t in points]
+        # A rate of no run (runs > 0): success is unknown for the env, "–".
+        unknown = "–" if runs else "NA"
+        cells = [
+            _row_cell(by[(s.label, "success_rate", str(t))], 100, unknown=unknown) for t in points
+        ]
         lines.append(f"| {_table_text(s.name)} | {runs} | " + " | ".join(cells) + " |")
     thresholds = e.summary.thresholds
     lines += [
@@ -376,6 +428,8 @@ def summary_markdown(experiment: Experiment, rows: list[SummaryRow]) -> str:
             r = by[(s.label, "first_trial_reaching", f"{t:g}")]
             if r.runs == 0:
                 cells.append("no data")
+            elif r.success_unknown:
+                cells.append("–")
             elif r.stat.n == 0:
                 cells.append("never")
             else:
@@ -421,6 +475,8 @@ def _evaluation_markdown(e: Experiment, by: dict) -> list[str]:
             r = by[(s.label, "eval_steps_to_threshold", threshold)]
             if r.runs == 0:
                 cells.append("no data")
+            elif r.success_unknown:
+                cells.append("–")
             elif r.stat.n == 0:
                 cells.append("never")
             else:
