@@ -10,8 +10,10 @@
     flfalcon summary DIR         rewrite summary.csv / summary.md from the stored runs
     flfalcon agents              the presets and their switches
     flfalcon tune EXPERIMENT --system LABEL [--space FILE] [--trials N] ...   (flfalcon[tune])
-    flfalcon train ENV_ID --agent NAME --trials N --save model.npz
-    flfalcon play model.npz [--episodes K] [--render ansi|gif] [--out FILE]
+    flfalcon train ENV_ID --agent NAME (--trials N | --total-timesteps N) --save model.npz
+                 [--csv-log FILE] [--tensorboard-log DIR]
+    flfalcon play model.npz [--episodes K] [--render ansi|gif] [--out FILE] [--max-steps N]
+    flfalcon evaluate model.npz [--env ENV_ID] [--episodes N] [--seed S] [--stochastic]
     flfalcon demo
 
 Exit status: 0 done, 1 a run failed or a file could not be written (e.g. a full disk), 2 a
@@ -411,8 +413,19 @@ def cmd_train(args) -> int:
     params = parse_assignments(args.param, "--param")
     env = _make_env(args.env_id, env_kwargs)
     agent = _make_agent(args.agent, env, args.seed, params)
+    callbacks = _training_loggers(args)
     started = time.perf_counter()
-    history = agent.learn(env, args.trials, progress=args.progress, seed=args.seed)
+    try:
+        history = agent.learn(
+            env,
+            trials=args.trials,
+            total_timesteps=args.total_timesteps,
+            callback=callbacks or None,
+            progress=args.progress,
+            seed=args.seed,
+        )
+    except ValueError as e:  # a bad step from the env, a reward out of range...
+        raise UsageError(f"training {args.agent} on {args.env_id}: {e}") from None
     seconds = time.perf_counter() - started
     env.close()
     spec = getattr(agent, "env_spec", None)
@@ -421,13 +434,42 @@ def cmd_train(args) -> int:
     agent.env_spec = spec
     saved = Path(agent.save(args.save) or args.save)
     window = min(100, len(history))
+    steps = sum(r.steps for r in history)
     print(
-        f"trained {args.agent} on {args.env_id} for {len(history)} trials in {seconds:.1f} s: "
-        f"success rate over the last {window} trials {history.success_rate(window):.1%}, "
-        f"code population {agent.code_population}"
+        f"trained {args.agent} on {args.env_id} for {len(history)} trials ({steps} steps) in "
+        f"{seconds:.1f} s: {_success_text(history.success_rate(window), window)}, mean return "
+        f"over the last {window} trials {_mean_return(history, window):.3f}, code population "
+        f"{agent.code_population}"
     )
     print(f"saved {saved}")
     return EXIT_OK
+
+
+def _success_text(rate: float, window: int) -> str:
+    """A success rate for a summary line, or what is known about it."""
+    if math.isnan(rate):
+        return "success unknown (the environment reports none)"
+    return f"success rate over the last {window} trials {rate:.1%}"
+
+
+def _mean_return(history, window: int) -> float:
+    returns = [r.episode_return for r in history.records[-window:]]
+    return sum(returns) / len(returns) if returns else math.nan
+
+
+def _training_loggers(args) -> list:
+    """``train``'s ``--csv-log`` and ``--tensorboard-log`` as callbacks."""
+    from flfalcon.callbacks import CSVLogger, TensorBoardLogger
+
+    loggers = []
+    if args.csv_log:
+        loggers.append(CSVLogger(args.csv_log))
+    if args.tensorboard_log:
+        try:
+            loggers.append(TensorBoardLogger(args.tensorboard_log))
+        except ImportError as e:
+            raise UsageError(str(e)) from None
+    return loggers
 
 
 #: The largest ``.env.json`` sidecar ``play`` reads: an environment id and its arguments.
@@ -576,16 +618,17 @@ def cmd_play(args) -> int:
             f"{agent.n_actions} actions; {env_id} gives {env.observation_space} and "
             f"{env.action_space}"
         )
+    cap = _play_step_cap(env, args)
     with contextlib.ExitStack() as stack:
         stack.callback(env.close)
         # Frames and text go to the file as they come (through a temporary file, so a failed
         # play leaves none): memory stays the same however many episodes are played.
         handle = stack.enter_context(atomic_stream(out)) if out is not None else None
         stream = _GifStream(handle, max(1, round(1000 / args.fps))) if gif else None
-        successes = _play_episodes(agent, env, seed, args, handle, stream)
+        successes = _play_episodes(agent, env, seed, args, handle, stream, cap)
         if stream is not None:
             stream.close()
-    print(f"{successes}/{args.episodes} episodes succeeded")
+    print(_successes_text(successes, env_id))
     if gif:
         print(f"wrote {out} ({stream.frames} frames)")
     elif out is not None:
@@ -593,37 +636,138 @@ def cmd_play(args) -> int:
     return EXIT_OK
 
 
-def _play_episodes(agent, env, seed: int, args, handle, stream) -> int:
-    successes = 0
+def _play_step_cap(env, args) -> int | None:
+    """The step cap of ``play`` and ``evaluate``: ``--max-steps``, else learn's (none where the
+    env has a time limit of its own, else 1,000 steps), said once when it applies."""
+    from flfalcon.agents.evaluation import step_cap
+
+    cap = step_cap(env, args.max_steps)
+    if cap is not None and args.max_steps is None:
+        print(
+            f"{env.spec.id if env.spec else 'the environment'} has no time limit of its own: "
+            f"episodes end after {cap} steps, as in training (--max-steps to change it)"
+        )
+    return cap
+
+
+def _successes_text(successes: list, env_id: str) -> str:
+    """``play``/``evaluate``'s last line: how many episodes succeeded, of those known."""
+    known = [s for s in successes if s is not None]
+    if not known:
+        return (
+            f"success unknown: {env_id} reports none (no info['is_success'] or "
+            "info['outcome'], and no rule of flfalcon.agents.success for it)"
+        )
+    text = f"{sum(known)}/{len(known)} episodes succeeded"
+    if len(known) < len(successes):
+        text += f" ({len(successes) - len(known)} of unknown success)"
+    return text
+
+
+def _play_episodes(agent, env, seed: int, args, handle, stream, cap: int | None) -> list:
+    from flfalcon.agents.evaluation import play_episode
+
+    successes = []
     for episode in range(1, args.episodes + 1):
-        obs, info = env.reset(seed=seed if episode == 1 else None)
-        done, steps, total, outcome = False, 0, 0.0, None
-        while True:
+        last = {"steps": -1, "info": {}}
+
+        def show(obs, info, done, episode=episode, last=last):
+            last["steps"] += 1
+            last["info"] = info
             frame = env.render()
             if stream is not None:
                 stream.add(frame, hold=4 if done else 1)  # hold an episode's last frame
+                return
+            block = f"episode {episode}/{args.episodes}, step {last['steps']}\n{frame}\n"
+            if handle is not None:
+                handle.write(block.encode("utf-8"))
             else:
-                block = f"episode {episode}/{args.episodes}, step {steps}\n{frame}\n"
-                if handle is not None:
-                    handle.write(block.encode("utf-8"))
-                else:
-                    print(block, flush=True)
-                    if args.delay:
-                        time.sleep(args.delay)
-            if done:
-                break
-            action = agent.predict(obs, info, deterministic=True)
-            obs, reward, terminated, truncated, info = env.step(action)
-            steps, total = steps + 1, total + float(reward)
-            done = terminated or truncated
-            outcome = info.get("outcome")
-        successes += outcome == "success"
-        line = f"episode {episode}: {outcome or 'ended'} after {steps} steps, return {total:.3f}"
+                print(block, flush=True)
+                if args.delay and not done:
+                    time.sleep(args.delay)
+
+        try:
+            total, steps, success = play_episode(
+                agent,
+                env,
+                seed=seed if episode == 1 else None,
+                max_episode_steps=cap,
+                on_step=show,
+            )
+        except ValueError as e:  # the env's step returned something that is not Gymnasium's
+            raise UsageError(str(e)) from None
+        successes.append(success)
+        outcome = last["info"].get("outcome") or {True: "success", False: "failure"}.get(
+            success, "ended"
+        )
+        line = f"episode {episode}: {outcome} after {steps} steps, return {total:.3f}"
         if handle is not None and stream is None:
             handle.write((line + "\n").encode("utf-8"))
         else:
             print(line)
     return successes
+
+
+def _add_max_steps(p) -> None:
+    p.add_argument(
+        "--max-steps",
+        type=_positive_int,
+        metavar="N",
+        help="end an episode after N steps (default: the env's time limit, else 1000)",
+    )
+
+
+def cmd_evaluate(args) -> int:
+    import flfalcon.agents as agents
+    from flfalcon.agents.evaluation import evaluate_policy, success_rate
+
+    model = Path(args.model)
+    if not model.exists():
+        raise UsageError(f"no model file {str(model)!r}")
+    try:
+        agent = agents.load_agent(model)
+    except (ValueError, OSError) as e:
+        raise UsageError(f"{model}: cannot load the model: {e}") from None
+    env_id, kwargs, seed = _env_spec_of(agent, model, args)
+    env = _make_env(env_id, kwargs)
+    with contextlib.ExitStack() as stack:
+        stack.callback(env.close)
+        if (
+            env.observation_space != agent.observation_space
+            or getattr(env.action_space, "n", None) != agent.n_actions
+        ):
+            raise UsageError(
+                f"{model} was trained on observations {agent.observation_space} and "
+                f"{agent.n_actions} actions; {env_id} gives {env.observation_space} and "
+                f"{env.action_space}"
+            )
+        cap = _play_step_cap(env, args)
+        try:
+            returns, lengths, successes = evaluate_policy(
+                agent,
+                env,
+                n_eval_episodes=args.episodes,
+                deterministic=not args.stochastic,
+                seed=seed,
+                return_episode_rewards=True,
+                max_episode_steps=cap,
+            )
+        except ValueError as e:
+            raise UsageError(str(e)) from None
+    n = len(returns)
+    mean = sum(returns) / n
+    std = math.sqrt(sum((r - mean) ** 2 for r in returns) / n)
+    policy = "exploring" if args.stochastic else "greedy"
+    print(
+        f"{model.name} on {env_id}, {n} episodes ({policy}, seeds {seed}..{seed + n - 1}): "
+        f"mean return {mean:.3f} +/- {std:.3f}, mean length {sum(lengths) / n:.1f} steps"
+    )
+    rate = success_rate(successes)
+    if not math.isnan(rate):
+        print(f"success rate {rate:.1%}; " + _successes_text(successes, env_id))
+    else:
+        print(_successes_text(successes, env_id))
+    return EXIT_OK
 
 
 def cmd_demo(args) -> int:
@@ -758,7 +902,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("env_id", metavar="ENV_ID", help="e.g. flfalcon/Minefield-v0")
     p.add_argument("--agent", required=True, metavar="NAME", help="a preset (flfalcon agents)")
-    p.add_argument("--trials", type=_positive_int, required=True, help="training trials")
+    budget = p.add_mutually_exclusive_group(required=True)
+    budget.add_argument("--trials", type=_positive_int, help="training trials")
+    budget.add_argument(
+        "--total-timesteps",
+        type=_positive_int,
+        metavar="N",
+        help="train for N environment steps instead (the last trial is played to its end)",
+    )
     p.add_argument("--save", required=True, metavar="PATH", help="model file, e.g. model.npz")
     p.add_argument("--seed", type=_non_negative_int, default=0, help="agent and environment seed")
     p.add_argument(
@@ -774,6 +925,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="override an agent parameter by name, e.g. --param state_vigilance=0.9",
     )
     p.add_argument("--progress", action="store_true", help="show a progress bar")
+    p.add_argument(
+        "--csv-log", metavar="FILE", help="write one row of metrics per trial (flfalcon.callbacks)"
+    )
+    p.add_argument(
+        "--tensorboard-log",
+        metavar="DIR",
+        help="write TensorBoard events here (needs tensorboardX: flfalcon[tensorboard])",
+    )
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser(
@@ -796,7 +955,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--delay", type=_non_negative_float, default=0.0, help="seconds between text frames"
     )
+    _add_max_steps(p)
     p.set_defaults(func=cmd_play)
+
+    p = sub.add_parser(
+        "evaluate",
+        help="evaluate a trained agent: mean return and success",
+        description="Play a saved agent for --episodes episodes, learning nothing, and print "
+        "the mean and standard deviation of the return, the mean length and the success rate "
+        "(where the environment says what success is). Episode i resets with seed S + i.",
+    )
+    p.add_argument("model", metavar="MODEL.npz")
+    p.add_argument("--env", metavar="ENV_ID", help="environment (default: the model's own)")
+    p.add_argument("--env-kwargs", action="append", metavar="KW", help="as for train")
+    p.add_argument("--episodes", type=_positive_int, default=10, help="episodes (default 10)")
+    p.add_argument(
+        "--seed", type=_non_negative_int, help="first episode's seed (default: training)"
+    )
+    p.add_argument(
+        "--stochastic",
+        action="store_true",
+        help="play the exploring (epsilon-greedy) policy instead of the greedy one",
+    )
+    _add_max_steps(p)
+    p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser(
         "demo",
