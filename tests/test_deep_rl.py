@@ -110,7 +110,8 @@ def test_the_core_install_imports_no_torch_and_no_sb3():
 def test_an_sb3_system_without_the_extra_says_what_to_install(monkeypatch):
     monkeypatch.setitem(sys.modules, "stable_baselines3", None)  # import raises ImportError
     env = gym.make("flfalcon/Minefield-v0")
-    with pytest.raises(ValueError, match=r"pip install 'flfalcon\[sb3\]'"):
+    # The hint names how this flfalcon was installed (a source checkout here): tests/test_install.py
+    with pytest.raises(ValueError, match=r'needs Stable-Baselines3.*pip install .*\[sb3\]"'):
         make_agent("sb3-dqn", env)
 
 

@@ -121,9 +121,12 @@ def _import_sb3(algorithm: Algorithm):
 
         module = importlib.import_module(algorithm.module)
     except ImportError:
+        from flfalcon.install import extra_install_hint
+
         raise ValueError(
             f"preset {algorithm.preset!r} needs Stable-Baselines3, which is not installed: "
-            "pip install 'flfalcon[sb3]'"
+            f"{extra_install_hint('sb3')} (installs torch, stable-baselines3, sb3-contrib and "
+            "rl-zoo3)"
         ) from None
     return getattr(module, algorithm.class_name)
 
