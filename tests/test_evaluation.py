@@ -353,3 +353,29 @@ def test_to_pandas_without_pandas_says_so(monkeypatch):
     monkeypatch.setattr(builtins, "__import__", no_pandas)
     with pytest.raises(ImportError, match="needs pandas.*pip install pandas"):
         TrainingHistory([_record(1, True)]).to_pandas()
+
+
+def test_an_experiment_on_an_env_of_unknown_success_runs_and_summarizes(tmp_path):
+    from flfalcon.experiments.runner import run_experiment
+
+    experiment = parse_experiment(
+        {
+            "name": "unknown-success",
+            "environment": {"id": "flfalcon-test/Endless-v0"},
+            "protocol": {"runs": 1, "trials": 3, "window": 2, "seed": 1},
+            "systems": {"monte-carlo": {}},
+            "summary": {"checkpoints": [2], "thresholds": [0.5]},
+        }
+    )
+    run_experiment(experiment, tmp_path, workers=1, progress=False, log=lambda m: None)
+    lines = (tmp_path / "runs" / "monte-carlo" / "run-1.csv").read_text().splitlines()
+    assert [line.split(",")[2] for line in lines[1:]] == ["", "", ""]
+    assert "| Monte-Carlo-Simulation | 1 | – | – |" in (tmp_path / "summary.md").read_text()
+
+
+gym.register(
+    "flfalcon-test/Endless-v0",
+    entry_point=EndlessEnv,
+    max_episode_steps=4,
+    disable_env_checker=True,
+)

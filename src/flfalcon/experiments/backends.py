@@ -27,6 +27,7 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from flfalcon.agents.base import TrainingHistory
 from flfalcon.experiments.storage import csv_text
 
 __all__ = [
@@ -197,7 +198,7 @@ def run_task(task: Task, report: Callable[[int], None] | None = None) -> TaskRes
         csv=csv_text(records),
         trials=len(records),
         seconds=time.perf_counter() - started,
-        final_success_rate=sum(r.success for r in tail) / len(tail),
+        final_success_rate=TrainingHistory(tail).success_rate(),  # NaN: success unknown
         final_code_population=None if population is None else int(population),
         cpu_seconds=time.process_time() - cpu_started,
         eval_csv=None if evaluator is None else evaluator.csv(),
