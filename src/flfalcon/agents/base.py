@@ -434,7 +434,24 @@ def check_single_env(env) -> None:
 
 
 class Agent:
-    """Base class: subclasses implement ``act``, ``predict``, ``observe`` and ``end_trial``."""
+    """What every agent offers: ``learn``, ``predict``, ``save``, and the per-step hooks.
+
+    Subclasses implement ``_act``, ``_predict``, ``observe`` and ``end_trial``, in action
+    indices 0..n-1; :meth:`act` and :meth:`predict` add the action space's start.
+
+    Parameters
+    ----------
+    action_space : gymnasium.spaces.Discrete
+        The env's action space (any other space is refused, with a hint).
+    seed : int, default 0
+        Seeds the agent's generator ``rng`` (exploration, tie-breaks).
+
+    Raises
+    ------
+    ValueError
+        For an action space that is not ``Discrete`` (a vector env's ``MultiDiscrete`` among
+        them), or a seed that is not a non-negative integer.
+    """
 
     #: The preset name this agent was built from, if any (set by ``make_agent``).
     preset: str | None = None
@@ -510,27 +527,54 @@ class Agent:
         raise NotImplementedError
 
     def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> None:
+        """Learn from one step ``(obs, action, reward, next_obs)``, as ``env.step`` returned it.
+
+        Parameters
+        ----------
+        obs, next_obs : observation
+            The observations before and after the step.
+        action : int
+            The action taken (of the env's action space).
+        reward : float
+            The step's reward.
+        terminated, truncated : bool
+            The step's flags.
+        info : dict or None
+            The step's ``info``.
+        """
         raise NotImplementedError
 
     def end_trial(self) -> None:
+        """Close a trial (its end-of-trial updates, e.g. ε's decay); ``learn`` calls it."""
         self._trials_done += 1
 
     @property
     def code_population(self) -> int:
+        """The number of learned codes (committed nodes, or table entries); 0 if none."""
         return 0
 
     @property
     def epsilon(self) -> float:
+        """The current exploration rate ε (1.0 for an agent that always explores)."""
         return 1.0
 
     @property
     def reward_vigilance(self) -> float:
+        """The current reward vigilance ρ³; NaN for an agent without one."""
         return math.nan
 
     def save(self, path):
         """Write the agent to an ``.npz`` model file (arrays + JSON, no pickle); return its path.
 
-        ``.npz`` is appended if ``path`` lacks it. :func:`flfalcon.load_agent` reads it back.
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file; ``.npz`` is appended if it lacks it.
+
+        Returns
+        -------
+        pathlib.Path
+            The file written; :func:`flfalcon.load_agent` reads it back.
         """
         path = model_path(path)
         kind, entries, arrays = self._model_entries()

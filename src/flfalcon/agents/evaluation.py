@@ -25,7 +25,7 @@ from flfalcon.agents.base import (
 )
 from flfalcon.agents.success import episode_success
 
-__all__ = ["evaluate_policy", "play_episode"]
+__all__ = ["evaluate_policy", "play_episode", "step_cap", "success_rate"]
 
 #: The stream of the generator an evaluation draws from, apart from the agent's training one.
 _EVALUATION_STREAM = 0xE7A1
