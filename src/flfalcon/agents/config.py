@@ -13,6 +13,7 @@ from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 from flfalcon.rules import QPOLAR_UPDATE_MODES
+from flfalcon.rules.polarization import QPOLAR_SCOPES
 
 Q_ESTIMATES = ("bounded", "qpolar", "certainty")
 VIGILANCE_ADAPTATIONS = ("none", "downward", "bidirectional")
@@ -119,6 +120,16 @@ class FalconConfig(ParameterSet):
     q_lower_bound: float = 0.10  # ζ_b
     qpolar_update: str = "both"  # "both" [SPEC: literal reading] or "polarity"
 
+    # --- graded polarization, beyond the paper (docs/classic.md); the defaults are the paper's
+    # κ of rules.graded_polarization: Q = Q_new + κ (Q_pol - Q_new); 1 is eq. (4) / (5) exactly.
+    polarization_strength: float = 1.0
+    # Whose Q_g, Q_b: "agent" (one pair, SPEC's reading) or "state_action" (a pair for each
+    # observation and action, kept by the agent; not saved in a model file).
+    qpolar_scope: str = "agent"
+    # τ of rules.commit_tolerant_vigilance: LEARN's ρ^3 is at most 1 - τ, so a node within τ of
+    # Q_new always resonates; 0 is the paper's LEARN.
+    reward_commit_tolerance: float = 0.0
+
     # --- Certainty-Q (5)
     certainty_temperature: float = 0.5  # T
 
@@ -180,7 +191,8 @@ class FalconConfig(ParameterSet):
     terminal_values: str = (
         "outcome"  # "outcome" (1 success, 0 failure) [pack] or "no_further_reward"
     )
-    polarity_rule: str = "reward_increase"  # without info["polarity"]: SPEC §2's rule or "td_error"
+    # Without info["polarity"]: SPEC §2's rule, "td_error" or "advantage" (rules.polarity).
+    polarity_rule: str = "reward_increase"
     reward_field_update: str = "template"  # "template": the preset's rule; "assign": R = (Q, 1 - Q)
     td_update: str = "bounded"  # "bounded": eq. (2); "plain": Q + α TD (rules.mapped_q_update)
     # "fixed": initial_q as given; "zero_return": initial_q is kept at the mapped value of a
@@ -203,6 +215,7 @@ class FalconConfig(ParameterSet):
             "template_learning": TEMPLATE_LEARNING,
             "adapted_vigilance_modes": ADAPTED_VIGILANCE_MODES,
             "qpolar_update": QPOLAR_UPDATE_MODES,
+            "qpolar_scope": QPOLAR_SCOPES,
             "dca_choice_fields": DCA_CHOICE_FIELDS,
             "confidence_reinforcement": CONFIDENCE_REINFORCEMENT,
             "q_lookup": Q_LOOKUPS,
@@ -243,6 +256,8 @@ class FalconConfig(ParameterSet):
             "confidence_decay_rate",
             "pruning_confidence_threshold",
             "match_tracking_step",
+            "polarization_strength",
+            "reward_commit_tolerance",
         )
         numeric = (*unit_interval, "upper_scale", "lower_scale", "certainty_temperature")
         for name in (*numeric, "pruning_age_threshold", "first_step_polarity"):
@@ -351,7 +366,7 @@ GENERAL_FIELDS = (
 
 GENERAL_CHOICES = {
     "terminal_values": ("outcome", "no_further_reward"),
-    "polarity_rule": ("reward_increase", "td_error"),
+    "polarity_rule": ("reward_increase", "td_error", "advantage"),
     "reward_field_update": ("template", "assign"),
     "epsilon_schedule": ("trials", "steps"),
     "td_update": ("bounded", "plain"),

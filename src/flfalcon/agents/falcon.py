@@ -43,13 +43,16 @@ from flfalcon.art import UNCOMMITTED, FusionART
 from flfalcon.rules import (
     MissingPolarityWarning,
     QPolarState,
+    advantage_polarity,
     bidirectional_vigilance,
     bootstrap_value,
     bounded_q_update,
     certainty,
     certainty_q,
+    commit_tolerant_vigilance,
     default_polarity,
     downward_vigilance,
+    graded_polarization,
     mapped_q_update,
     qpolar_step,
     td_error_polarity,
@@ -62,6 +65,8 @@ _ALL_FIELDS = np.array([STATE, ACTION, REWARD])
 _STATE_ONLY = np.array([STATE])
 # How many encoded observations an agent keeps (about 1 MB for the minefield's 18 values).
 _ENCODED_STATES = 8192
+# What _polarity returns where the step itself decides: from the TD error, or by advantage.
+_FROM_TD_ERROR, _FROM_ADVANTAGE = -1, -2
 # No array was looked up last: a sentinel no observation (None included) is.
 _NO_RECENT_STATE = (object(), None, None)
 
@@ -152,6 +157,8 @@ class FalconAgent(Agent):
         self._previous_reward: float | None = None
         # The warning of a step without info["polarity"], armed by warn_without_polarity.
         self._missing_polarity_message: str | None = None
+        # qpolar_scope "state_action": (observation key, action) -> (Q_g, Q_b).
+        self._qpolar_table: dict[tuple, tuple[float, float]] = {}
         # ρ^3 of performing: fixed, or NaN for the adapted one (the compiled step reads it so).
         adapted = self._adaptive and c.adapted_vigilance_modes == "learn_and_perform"
         self._perform_vigilance = math.nan if adapted else float(c.perform_reward_vigilance)
@@ -554,7 +561,9 @@ class FalconAgent(Agent):
             message, self._missing_polarity_message = self._missing_polarity_message, None
             warnings.warn(message, MissingPolarityWarning, stacklevel=2)
         if self.config.polarity_rule == "td_error":
-            return -1  # worked out from the TD error, in the step
+            return _FROM_TD_ERROR  # worked out from the TD error, in the step
+        if self.config.polarity_rule == "advantage":
+            return _FROM_ADVANTAGE
         return default_polarity(
             reward,
             self._previous_reward,
@@ -595,11 +604,15 @@ class FalconAgent(Agent):
             )
         if c.epsilon_schedule == "steps":
             self._epsilon = max(self._epsilon - c.epsilon_decay, c.min_epsilon)
+        if polarity == _FROM_ADVANTAGE:
+            polarity = self._advantage_polarity(obs, next_obs, scaled, terminal, terminated, info)
+        pair_key = self._load_qpolar_pair(obs, action)
         if self._compiled:
             self._observe_compiled(
                 obs, action, reward, scaled, terminal, next_obs, bool(terminated), truncated,
                 info, success, polarity,
             )  # fmt: skip
+            self._store_qpolar_pair(pair_key)
             return
 
         # 1. Q(s, a) and max_a' Q(s', a'), the latter over the valid actions of s'. The network
@@ -627,7 +640,8 @@ class FalconAgent(Agent):
         if polarity < 0:  # polarity_rule "td_error", and the env gave none
             polarity = td_error_polarity(td_error)
 
-        # 3. The Q estimate.
+        # 3. The Q estimate, moved by κ towards the polarized value (κ = 1: replaced by it).
+        unpolarized = q_new
         if c.q_estimate == "qpolar":
             self.qpolar, q_new = qpolar_step(
                 self.qpolar,
@@ -642,6 +656,8 @@ class FalconAgent(Agent):
             q_all = self._q_all(state_overlap, state_norm)
             confidence = certainty(q_all, action, c.certainty_temperature)
             q_new = certainty_q(q_new, polarity, confidence, c.q_upper_bound)
+        if c.q_estimate != "bounded":
+            q_new = graded_polarization(unpolarized, q_new, c.polarization_strength)
 
         # 4. PolarizedQ: ρ^3 adapts from the estimate before this LEARN.
         if self._adaptive and c.adaptation_signal == "polarized":
@@ -652,9 +668,12 @@ class FalconAgent(Agent):
         inputs = np.concatenate((x, self._one_hot[action], reward_vector))
         reward_overlap = np.minimum(net.component(self._reward_row), q_new)
         reward_overlap += np.minimum(net.component(self._reward_row + 1), 1.0 - q_new)
+        learn_vigilance = commit_tolerant_vigilance(
+            self._reward_vigilance, c.reward_commit_tolerance
+        )
         resonance = net.learn_vector(
             inputs,
-            (c.state_vigilance, c.learn_action_vigilance, self._reward_vigilance),
+            (c.state_vigilance, c.learn_action_vigilance, learn_vigilance),
             _ALL_FIELDS,
             overlaps=(state_overlap, net.component(self._action_row(action)), reward_overlap),
         )
@@ -676,7 +695,43 @@ class FalconAgent(Agent):
             learned_q = self._q_lookup(state_overlap, state_norm, action)
             self._adapt_reward_vigilance(learned_q, polarity)
 
+        self._store_qpolar_pair(pair_key)
         self._previous_reward = None if (terminated or truncated) else reward
+
+    def _advantage_polarity(self, obs, next_obs, scaled, terminal, terminated, info) -> int:
+        """``polarity_rule = "advantage"``: the step's TD target against V(s) = max_a Q(s, a)
+        (:func:`~flfalcon.rules.polarity.advantage_polarity`), read before the step learns.
+
+        Both paths work it out here, from the same lookups the step makes: Q(s', ·) over the
+        valid actions of s' (or the terminal value) and Q(s, ·) over every action.
+        """
+        if terminated:
+            next_max = terminal
+        else:
+            mask = action_mask_of(info, self.n_actions)
+            next_q = self._q_values_of(next_obs)
+            next_max = float(next_q[mask].max() if mask.any() else next_q.max())
+        state_value = float(self._q_values_of(obs).max())
+        return advantage_polarity(scaled, next_max, self.config.discount, state_value)
+
+    def _load_qpolar_pair(self, obs, action: int):
+        """With ``qpolar_scope = "state_action"``, make (s, a)'s Q_g, Q_b the running values
+        this step reads; returns its key for :meth:`_store_qpolar_pair` (None otherwise)."""
+        c = self.config
+        if c.qpolar_scope != "state_action" or c.q_estimate != "qpolar":
+            return None
+        key = observation_key(obs)
+        if key is None:  # a Tuple or Dict observation: its encoding identifies it
+            key = self.encoder.encode(obs).tobytes()
+        key = (key, action)
+        self._good_q, self._bad_q = self._qpolar_table.get(
+            key, (float(c.initial_good_q), float(c.initial_bad_q))
+        )
+        return key
+
+    def _store_qpolar_pair(self, key) -> None:
+        if key is not None:
+            self._qpolar_table[key] = (self._good_q, self._bad_q)
 
     def _observe_compiled(
         self, obs, action, reward, scaled, terminal, next_obs, terminated, truncated, info,

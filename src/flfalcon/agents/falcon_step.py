@@ -47,10 +47,11 @@ from flfalcon.rules.bounded_q import (
 )
 from flfalcon.rules.certainty import certainty_q_scalar
 from flfalcon.rules.polarity import td_error_polarity
-from flfalcon.rules.polarization import qpolar_values
+from flfalcon.rules.polarization import graded_polarization, qpolar_values
 from flfalcon.rules.reward_scaling import mapped_q_update
 from flfalcon.rules.reward_vigilance import (
     bidirectional_vigilance_scalar,
+    commit_tolerant_vigilance,
     downward_vigilance_scalar,
 )
 
@@ -81,8 +82,10 @@ AVAILABLE = kernels.AVAILABLE
     F_REINFORCEMENT_RATE,
     F_INITIAL_CONFIDENCE,
     F_PERFORM_ACTION_VIGILANCE,
+    F_POLARIZATION_STRENGTH,  # κ of graded_polarization
+    F_COMMIT_TOLERANCE,  # τ of commit_tolerant_vigilance
     N_FLOAT_PARAMETERS,
-) = range(19)
+) = range(21)
 
 # Slots of the integer parameter vector.
 (
@@ -131,6 +134,8 @@ def parameter_vectors(config, network) -> tuple[np.ndarray, np.ndarray]:
     floats[F_REINFORCEMENT_RATE] = network.confidence_reinforcement_rate
     floats[F_INITIAL_CONFIDENCE] = network.initial_confidence
     floats[F_PERFORM_ACTION_VIGILANCE] = c.perform_action_vigilance
+    floats[F_POLARIZATION_STRENGTH] = c.polarization_strength
+    floats[F_COMMIT_TOLERANCE] = c.reward_commit_tolerance
     ints = np.zeros(N_INT_PARAMETERS, dtype=np.int64)
     ints[I_STATE_SIZE] = network.field_sizes[STATE]
     ints[I_N_ACTIONS] = network.field_sizes[ACTION]
@@ -463,7 +468,8 @@ def _build(digest):
         if polarity < 0:
             polarity = td_error_polarity(td_error)
 
-        # 3. The Q estimate.
+        # 3. The Q estimate, moved by κ towards the polarized value (κ = 1: replaced by it).
+        unpolarized = q_new
         if ip[I_Q_ESTIMATE] == 1:
             good, bad, q_new = qpolar_values(
                 good,
@@ -477,6 +483,8 @@ def _build(digest):
             )
         elif ip[I_Q_ESTIMATE] == 2:
             q_new = certainty_q_scalar(q_new, polarity, certainty_value, fp[F_UPPER_BOUND])
+        if ip[I_Q_ESTIMATE] != 0:
+            q_new = graded_polarization(unpolarized, q_new, fp[F_POLARIZATION_STRENGTH])
 
         # 4. PolarizedQ: ρ^3 adapts from the estimate before this LEARN.
         if not ip[I_ESTIMATED_SIGNAL]:
@@ -506,7 +514,9 @@ def _build(digest):
                 reward_overlap += min(weights[reward_row + 1, j], 1.0 - q_new)
                 stacked[2, 0, j] = reward_overlap
             vigilances = kernels.floats3(
-                fp[F_STATE_VIGILANCE], fp[F_LEARN_ACTION_VIGILANCE], reward_vigilance
+                fp[F_STATE_VIGILANCE],
+                fp[F_LEARN_ACTION_VIGILANCE],
+                commit_tolerant_vigilance(reward_vigilance, fp[F_COMMIT_TOLERANCE]),
             )
             in_choice = kernels.flags3(True, True, True)
             nodes, _, mismatches, _ = kernels.search_rows(

@@ -211,6 +211,10 @@ _POLARITY_RULE_TEXT = {
         "the reward's rise (polarity_rule='reward_increase': 1 where the reward exceeds the "
         "previous step's or the step succeeds)"
     ),
+    "advantage": (
+        "the step's TD target against the state's best value (polarity_rule='advantage': 1 "
+        "where r + γ max Q(s', ·) >= max Q(s, ·))"
+    ),
 }
 
 

@@ -12,10 +12,16 @@ The agents compose these; they depend on nothing but numpy.
 
 from flfalcon.rules.bounded_q import bootstrap_value, bounded_q_update, temporal_difference_error
 from flfalcon.rules.certainty import certainty, certainty_q
-from flfalcon.rules.polarity import MissingPolarityWarning, default_polarity, td_error_polarity
+from flfalcon.rules.polarity import (
+    MissingPolarityWarning,
+    advantage_polarity,
+    default_polarity,
+    td_error_polarity,
+)
 from flfalcon.rules.polarization import (
     QPOLAR_UPDATE_MODES,
     QPolarState,
+    graded_polarization,
     polarized_q,
     qpolar_step,
     update_bad_value,
@@ -32,6 +38,7 @@ from flfalcon.rules.reward_scaling import (
 )
 from flfalcon.rules.reward_vigilance import (
     bidirectional_vigilance,
+    commit_tolerant_vigilance,
     downward_vigilance,
     upward_vigilance,
 )
@@ -41,13 +48,16 @@ __all__ = [
     "QPOLAR_UPDATE_MODES",
     "QPolarState",
     "RewardMap",
+    "advantage_polarity",
     "bidirectional_vigilance",
     "bootstrap_value",
     "bounded_q_update",
     "certainty",
     "certainty_q",
+    "commit_tolerant_vigilance",
     "default_polarity",
     "downward_vigilance",
+    "graded_polarization",
     "mapped_q_update",
     "polarized_q",
     "qpolar_step",

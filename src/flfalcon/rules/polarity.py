@@ -9,7 +9,12 @@ from __future__ import annotations
 
 from flfalcon.art.kernels import jitable
 
-__all__ = ["MissingPolarityWarning", "default_polarity", "td_error_polarity"]
+__all__ = [
+    "MissingPolarityWarning",
+    "advantage_polarity",
+    "default_polarity",
+    "td_error_polarity",
+]
 
 
 class MissingPolarityWarning(UserWarning):
@@ -77,3 +82,32 @@ def td_error_polarity(td_error):
         ε(s, a): 1 or 0.
     """
     return 1 if td_error > 0.0 else 0
+
+
+@jitable
+def advantage_polarity(reward, next_max_q, discount, state_value):
+    """Polarity ε(s, a) of a step, judged against the best value known at s [beyond the paper].
+
+    ε = 1 if the step's TD target r + γ max_a' Q(s', a') is at least V(s) = max_a Q(s, a);
+    otherwise ε = 0. The TD-error rule (:func:`td_error_polarity`) compares the outcome with
+    Q(s, a), the action's own estimate, so a poor action that did better than its low estimate
+    counts as good. Here the baseline is the state's running best: an action is good when it
+    did as well as the best one known.
+
+    Parameters
+    ----------
+    reward : float
+        The reward r of the step, as eq. (3) uses it (mapped, where a map is in force).
+    next_max_q : float
+        max_a' Q(s', a') over the valid actions of s', or the terminal value.
+    discount : float
+        γ of eq. (3).
+    state_value : float
+        V(s) = max_a Q(s, a), read before the step learns.
+
+    Returns
+    -------
+    int
+        ε(s, a): 1 or 0.
+    """
+    return 1 if reward + discount * next_max_q >= state_value else 0

@@ -17,8 +17,10 @@ from dataclasses import dataclass
 from flfalcon.art.kernels import jitable
 
 __all__ = [
+    "QPOLAR_SCOPES",
     "QPOLAR_UPDATE_MODES",
     "QPolarState",
+    "graded_polarization",
     "polarized_q",
     "qpolar_step",
     "qpolar_values",
@@ -28,6 +30,9 @@ __all__ = [
 
 QPOLAR_UPDATE_MODES = ("both", "polarity")
 """Allowed values of ``update`` in :func:`qpolar_step`."""
+
+QPOLAR_SCOPES = ("agent", "state_action")
+"""What one pair of running values Q_g, Q_b belongs to: the agent, or each (state, action)."""
 
 
 @jitable
@@ -213,3 +218,31 @@ def qpolar_values(good, bad, q_new, polarity, margin, upper_bound, lower_bound, 
         new_good = good
         new_bad = update_bad_value(bad, good, q_new, margin, lower_bound)
     return new_good, new_bad, polarized_q(polarity, new_good, new_bad)
+
+
+@jitable
+def graded_polarization(q_new, polarized, strength):
+    """Move Q^new(s, a) a fraction of the way to its polarized value, keeping it graded.
+
+    Beyond the paper: Q = Q^new + κ (Q_pol - Q^new), with κ = ``strength`` ∈ [0, 1] and Q_pol
+    the value eq. (4) (or (5)) gives. κ = 1 returns Q_pol itself, eq. (4) bit for bit; κ = 0
+    returns Q^new, bounded Q-learning (2)(3) alone. In between, Q keeps the order Q^new gives
+    the actions (what a greedy policy needs) and is still pulled towards Q_g or Q_b.
+
+    Parameters
+    ----------
+    q_new : float
+        Q^new(s, a) from bounded Q-learning, eqs. (2)(3).
+    polarized : float
+        The polarized value, :func:`polarized_q` (or Certainty-Q's (5)).
+    strength : float
+        κ ∈ [0, 1].
+
+    Returns
+    -------
+    float
+        The graded value.
+    """
+    if strength == 1.0:  # eq. (4) exactly: q_new + (polarized - q_new) can differ in the last bit
+        return polarized
+    return q_new + strength * (polarized - q_new)

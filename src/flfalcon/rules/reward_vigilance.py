@@ -19,6 +19,7 @@ from flfalcon.rules.bounded_q import _clip_unit, clip_unit_scalar
 
 __all__ = [
     "bidirectional_vigilance",
+    "commit_tolerant_vigilance",
     "bidirectional_vigilance_scalar",
     "downward_vigilance",
     "downward_vigilance_scalar",
@@ -165,3 +166,29 @@ def bidirectional_vigilance(
     up = upward_vigilance(vigilance, q, adaptation_rate, upper_scale)
     # Both sides are already in [0, 1]; the clip only guards a polarity outside [0, 1].
     return _clip_unit(polarity * down + (1 - polarity) * up)
+
+
+@jitable
+def commit_tolerant_vigilance(vigilance, tolerance):
+    """The reward vigilance LEARN uses when a node may differ from Q^new by ``tolerance``.
+
+    Beyond the paper: min(ρ^{c3}, 1 - τ). With R = (Q, 1 - Q) and a node's reward template
+    (w, 1 - w) the reward field's match is 1 - |w - Q|, so a node of the same state and action
+    whose Q lies within τ of Q^new always resonates: BiReward's raised ρ^{c3} then commits a
+    second node for a (state, action) only where the values differ by more than τ. τ = 0
+    returns ρ^{c3} unchanged (the paper); τ = 1 gives 0, which never splits a node by its
+    reward field.
+
+    Parameters
+    ----------
+    vigilance : float
+        ρ^{c3}, fixed or adapted, ∈ [0, 1].
+    tolerance : float
+        τ ∈ [0, 1].
+
+    Returns
+    -------
+    float
+        The reward vigilance of LEARN.
+    """
+    return min(vigilance, 1.0 - tolerance)
