@@ -254,3 +254,16 @@ def test_a_sweep_seed_is_run_1_of_the_experiment_with_that_seed(tmp_path):
         run.advance_to(point)
     stored = read_eval(tmp_path / "runs" / "td-falcon" / "eval-1.csv")["mean_return"].tolist()
     assert run.returns == stored
+
+
+def test_a_study_whose_every_trial_fails_stops_with_the_reason(tmp_path, monkeypatch):
+    from flfalcon.experiments.backends import RunFailed
+
+    def failing(self, trial):
+        raise ValueError("the agent refused this combination")
+
+    monkeypatch.setattr(tuning._SeedRun, "advance_to", failing)
+    with pytest.raises(RunFailed, match="5 trials in a row failed; the last: the agent refused"):
+        _tune(tmp_path, n_trials=2)
+    rows = _trials(tmp_path)
+    assert [r["state"] for r in rows] == ["FAIL"] * 5

@@ -112,7 +112,9 @@ _RESERVED = {
 _ADAPTER_KEYS = {"hyperparameters", "schedule_timesteps", "normalize"}
 _EPSILON_KEYS = {"exploration_steps"}
 #: Only these policy_kwargs: plain data a TOML file can hold.
-_POLICY_KWARGS = {"net_arch", "n_quantiles", "normalize_images", "ortho_init"}
+_POLICY_KWARGS = {"net_arch", "n_quantiles", "normalize_images", "ortho_init", "activation_fn"}
+#: ``policy_kwargs.activation_fn`` by name (rl-zoo3's samplers choose among these).
+_ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU"}
 
 
 def _import_sb3(algorithm: Algorithm):
@@ -401,6 +403,17 @@ class SB3Agent(Agent):
             exploration = _StepSchedule(
                 h.get("exploration_initial_eps", 1.0), h.get("exploration_final_eps", 0.05), steps
             )
+        activation = h.get("policy_kwargs", {}).get("activation_fn")
+        if activation is not None:
+            import torch
+
+            names = {**_ACTIVATIONS, **{v: v for v in _ACTIVATIONS.values()}}
+            if activation not in names:
+                raise ValueError(
+                    f"policy_kwargs.activation_fn must be one of {', '.join(names)}, "
+                    f"got {activation!r}"
+                )
+            h["policy_kwargs"]["activation_fn"] = getattr(torch.nn, names[activation])
         if "train_freq" in h and isinstance(h["train_freq"], list):
             h["train_freq"] = tuple(h["train_freq"])  # TOML has no tuples: [4, "episode"]
         # Networks are initialised from torch's global generator, so seed before building.

@@ -81,6 +81,8 @@ DEFAULT_EVAL_POINTS = 10
 DEFAULT_EVAL_EPISODES = 5
 #: Trials of random sampling before TPE models the results (Optuna's default).
 TPE_STARTUP_TRIALS = 10
+#: A study stops when this many trials in a row fail (a space the agent cannot take).
+MAX_FAILURES_IN_A_ROW = 5
 _ABANDONED = "abandoned"
 _RERUN_OF = "rerun_of"
 
@@ -299,13 +301,21 @@ def _zoo_sample(trial, preset: str, n_actions: int) -> dict[str, Any]:
     return dict(trial.params)
 
 
-def zoo_settings(preset: str, sampled: dict[str, Any]) -> dict[str, Any]:
+def zoo_settings(preset: str, sampled: dict[str, Any], step_horizon: int) -> dict[str, Any]:
     """The SB3 keyword arguments of rl-zoo3's sampled values (its own converter); the
-    activation function is passed by name (``policy_kwargs.activation_fn``)."""
+    activation function is passed by name (``policy_kwargs.activation_fn``).
+
+    rl-zoo3 gives DQN's exploration as a fraction of the run's steps; a run here is a number of
+    trials, so the fraction is taken of ``step_horizon``, the most steps the run can take
+    (trials x the environment's step limit), and passed as ``exploration_steps``.
+    """
     from rl_zoo3 import hyperparams_opt
 
     algo = _ZOO_ALGORITHM[preset]
     converted = hyperparams_opt.HYPERPARAMS_CONVERTER[algo](dict(sampled))
+    if "exploration_fraction" in converted:
+        fraction = converted.pop("exploration_fraction")
+        converted["exploration_steps"] = max(1, round(fraction * step_horizon))
     policy = dict(converted.get("policy_kwargs", {}))
     if "activation_fn" in policy:
         policy["activation_fn"] = policy["activation_fn"].__name__
@@ -425,7 +435,8 @@ def _objective(setup: _Setup):
         params = setup.space.sample(trial, setup.n_actions, setup.system.preset)
         overrides = {**setup.system.overrides, **params}
         if setup.space.family == "sb3":
-            overrides = {**setup.system.overrides, **zoo_settings(setup.system.preset, params)}
+            settings = zoo_settings(setup.system.preset, params, setup.step_horizon)
+            overrides = {**setup.system.overrides, **settings}
         runs = [_SeedRun(setup.experiment, setup.system, overrides, s) for s in setup.sweep_seeds]
         try:
             value = math.nan
@@ -464,6 +475,7 @@ class _Setup:
     sweep_seeds: tuple[int, ...]
     checkpoints: list[int]
     n_actions: int
+    step_horizon: int  # the most environment steps one run can take
     prune: bool
     sampler: str
     pruner: str
@@ -680,7 +692,14 @@ def _work(setup: _Setup, n_trials: int, on_trial: Callable[[Any], None] | None =
 
     study = _load_or_create(setup)
     objective = _objective(setup)
+    failures, last_error = 0, ""
     while _finished(study) < n_trials:
+        if failures >= MAX_FAILURES_IN_A_ROW:
+            from flfalcon.experiments.backends import RunFailed
+
+            raise RunFailed(
+                f"{failures} trials in a row failed; the last: {last_error} (see trials.csv)"
+            )
         trial = study.ask()
         try:
             value = objective(trial)
@@ -692,10 +711,14 @@ def _work(setup: _Setup, n_trials: int, on_trial: Callable[[Any], None] | None =
                 study.tell(trial, state=TrialState.FAIL)
             raise
         except Exception as e:  # a bad combination of settings: recorded, and go on
+            last_error = str(e).splitlines()[0][:300] if str(e) else type(e).__name__
             study._storage.set_trial_user_attr(trial._trial_id, "error", str(e)[:500])
             study.tell(trial, state=TrialState.FAIL)
+            failures += 1
+            continue
         else:
             study.tell(trial, value)
+        failures = 0
         if on_trial is not None:
             on_trial(study)
 
@@ -825,8 +848,12 @@ def _prepare(experiment, system, space, out, sweep_seeds, sampler, pruner, seed,
     env = gym.make(experiment.env_id, **experiment.env_kwargs)
     try:
         n_actions = int(getattr(env.action_space, "n", 2))
+        limit = getattr(env.spec, "max_episode_steps", None) if env.spec else None
     finally:
         env.close()
+    from flfalcon.agents.base import DEFAULT_MAX_TRIAL_STEPS
+
+    step_horizon = experiment.trials * int(limit or DEFAULT_MAX_TRIAL_STEPS)
     out = Path(out) if out is not None else Path("results") / f"tune-{experiment.name}-{system}"
     return _Setup(
         experiment=experiment,
@@ -835,6 +862,7 @@ def _prepare(experiment, system, space, out, sweep_seeds, sampler, pruner, seed,
         sweep_seeds=sweep_seeds,
         checkpoints=experiment.evaluation.checkpoints(experiment.trials),
         n_actions=n_actions,
+        step_horizon=step_horizon,
         prune=pruner != "none",
         sampler=sampler,
         pruner=pruner,
@@ -1021,7 +1049,8 @@ def write_outputs(setup: _Setup, study) -> TuneReport:
         params = {**setup.system.overrides, **best.params}
         if setup.space.family == "sb3":  # rl-zoo3's sampled values, converted as it does
             meta["sampled"] = canonical_text(best.params)
-            params = {**setup.system.overrides, **zoo_settings(setup.system.preset, best.params)}
+            settings = zoo_settings(setup.system.preset, best.params, setup.step_horizon)
+            params = {**setup.system.overrides, **settings}
         settings = out / "best.toml"
         atomic_write(
             settings,
