@@ -189,3 +189,16 @@ def test_training_end_runs_when_training_fails():
     with pytest.raises(RuntimeError):
         agent.learn(env, trials=3, callback=[Ender(), fail])
     assert ended == [True]
+
+
+def test_evaluation_leaves_running_bounds_to_training():
+    # CartPole's unbounded Box is scaled by running bounds that grow with every encoding: an
+    # evaluation playing the agent itself would widen them, and change the training after it.
+    def train(callback):
+        env = gym.make("CartPole-v1")
+        agent = make_agent("td-falcon", env, seed=1)
+        return agent.learn(env, trials=20, seed=0, callback=callback).to_dicts()
+
+    evaluation = EvalCallback(gym.make("CartPole-v1"), eval_freq=4, n_eval_episodes=2)
+    assert train(evaluation) == train(None)
+    assert len(evaluation.evaluations_trials) == 5

@@ -9,6 +9,7 @@ training records use.
 from __future__ import annotations
 
 import contextlib
+import copy
 import math
 from collections.abc import Iterator
 
@@ -25,7 +26,7 @@ from flfalcon.agents.base import (
 )
 from flfalcon.agents.success import episode_success
 
-__all__ = ["evaluate_policy", "play_episode", "step_cap", "success_rate"]
+__all__ = ["evaluate_policy", "evaluation_copy", "play_episode", "step_cap", "success_rate"]
 
 #: The stream of the generator an evaluation draws from, apart from the agent's training one.
 _EVALUATION_STREAM = 0xE7A1
@@ -69,10 +70,34 @@ def step_cap(env: gym.Env, max_episode_steps: int | None) -> int | None:
     return cap
 
 
+def evaluation_copy(agent: Agent) -> Agent:
+    """The agent to play evaluation episodes with: a copy, where the agent allows one.
+
+    Acting changes some of an agent's state even without learning: a FALCON agent's running
+    observation bounds grow with every observation it encodes, until they are frozen. A copy
+    keeps an evaluation in the middle of training from changing the training. An agent whose
+    class sets ``copy_to_evaluate = False`` (a Stable-Baselines3 learner, whose ``predict``
+    changes nothing and whose networks are costly to copy) plays itself.
+
+    Parameters
+    ----------
+    agent : Agent
+        The agent to evaluate.
+
+    Returns
+    -------
+    Agent
+        ``copy.deepcopy(agent)``, or ``agent`` itself.
+    """
+    if not getattr(agent, "copy_to_evaluate", True):
+        return agent
+    return copy.deepcopy(agent)
+
+
 @contextlib.contextmanager
 def _evaluation_generator(agent: Agent, seed: int | None) -> Iterator[None]:
-    """Swap the agent's generator for one of its own while evaluating, so that an evaluation in
-    the middle of training leaves the training stream (and so the training) as it was."""
+    """Give the agent a generator of its own while it evaluates, so that an evaluation draws
+    the same choices wherever training stands, and leaves the training stream as it was."""
     saved = agent.rng
     entropy = [agent.seed, _EVALUATION_STREAM] + ([seed] if seed is not None else [])
     agent.rng = np.random.default_rng(entropy)
@@ -145,9 +170,10 @@ def evaluate_policy(
     """Play ``n_eval_episodes`` episodes with the agent's policy and report their returns.
 
     The signature and results follow Stable-Baselines3's ``evaluate_policy``. The agent learns
-    nothing, and draws any random choice (ties with ``deterministic=False``, a random agent's
-    actions) from a generator of its own, so an evaluation in the middle of training leaves the
-    training as it would have been without it.
+    nothing: it plays through a copy (:func:`evaluation_copy`), which draws any random choice
+    (ties and exploration with ``deterministic=False``, a random agent's actions) from a
+    generator of its own, so an evaluation in the middle of training leaves the training as it
+    would have been without it.
 
     Parameters
     ----------
@@ -194,10 +220,11 @@ def evaluate_policy(
     returns: list[float] = []
     lengths: list[int] = []
     successes: list[bool | None] = []
-    with _evaluation_generator(agent, seed):
+    player = evaluation_copy(agent)
+    with _evaluation_generator(player, seed):
         for i in range(n):
             total, steps, success = play_episode(
-                agent,
+                player,
                 env,
                 seed=None if seed is None else seed + i,
                 deterministic=bool(deterministic),

@@ -337,6 +337,10 @@ def _last_mask(env: _MaskMemory) -> np.ndarray:
 class SB3Agent(Agent):
     """An SB3 model behind flfalcon's agent surface; see the module docstring."""
 
+    #: evaluate_policy plays the agent itself: SB3's predict changes nothing, and a copy of
+    #: its networks (and environments) would cost more than the evaluation.
+    copy_to_evaluate = False
+
     def __init__(
         self,
         preset: str,
