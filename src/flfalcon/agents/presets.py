@@ -384,7 +384,12 @@ def make_agent(name: str, env: gym.Env, seed: int = 0, tuned: bool = False, **ov
         spec = getattr(env, "spec", None)
         source = tuned_settings(name, None if spec is None else spec.id)
         overrides = {**source.overrides, **overrides}
-        print(source.describe(), file=sys.stderr)
+        line = source.describe()
+        made_on = source.tuned.get("env_kwargs")
+        kwargs = {k: v for k, v in (spec.kwargs if spec else {}).items() if k != "render_mode"}
+        if made_on is not None and made_on != kwargs:
+            line += f"; tuned with env kwargs {made_on}, this env has {kwargs}"
+        print(line, file=sys.stderr)
     if preset.kind == "sb3":  # imported here only: the core install has no torch
         from flfalcon.agents.sb3_adapter import make_sb3_agent
 

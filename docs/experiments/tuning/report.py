@@ -1,0 +1,126 @@
+"""The tuned-against-default comparison's table and performance-profile figure.
+
+Reads the result directories of ``docs/experiments/tuning/tuned-*.toml`` (each run with
+``flfalcon run FILE --out docs/results/tuning/<name>``) and writes
+
+- ``docs/results/tuning/comparison.md``: per environment and system, the final greedy return
+  (the last evaluation's mean over 10 episodes) as IQM [95 % stratified bootstrap interval],
+  the environment steps of training before the first evaluation reaching Gymnasium's
+  ``reward_threshold`` (runs that reach it / runs), the final code population and the CPU
+  seconds per run;
+- ``docs/figures/tuning_profile.png``: the performance profile over every environment, on
+  scores normalised per environment so that the random policy's mean final greedy return is 0
+  and the best system's mean is 1.
+
+Usage: python docs/experiments/tuning/report.py docs/results/tuning/tuned-*
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from flfalcon.experiments import experiment_of
+from flfalcon.experiments.aggregates import interval_estimate
+from flfalcon.experiments.profiles import profile_png
+from flfalcon.experiments.storage import atomic_write, read_run_log
+from flfalcon.experiments.summary import eval_threshold, load_runs, steps_to_eval_threshold
+
+RESAMPLES = 10_000
+#: A second threshold to count steps to: the CartPole floor of a mean greedy return of 195.
+FLOORS = {"CartPole-v1": 195.0}
+
+
+def _fmt(e, digits=1) -> str:
+    return f"{e.value:.{digits}f} [{e.low:.{digits}f}, {e.high:.{digits}f}]"
+
+
+def _reach(data, threshold: float) -> str:
+    steps = [steps_to_eval_threshold(d, threshold) for d in data]
+    hit = [v for v in steps if v is not None]
+    return f"{np.mean(hit):,.0f} ({len(hit)}/{len(data)})" if hit else f"never (0/{len(data)})"
+
+
+def main(folders: list[str]) -> None:
+    lines = [
+        "# Tuned against default: final greedy return, steps to threshold, CPU",
+        "",
+        "Final greedy return: the mean return of 10 greedy episodes after the last training "
+        "trial, as the IQM over runs [95 % stratified bootstrap interval]. Steps: environment "
+        "steps of training before the first greedy evaluation whose mean return reaches "
+        "Gymnasium's reward_threshold (mean over the runs that reach it; k/n runs). CPU: "
+        "seconds of one run, evaluation included (mean).",
+        "",
+    ]
+    normalised: dict[str, list[np.ndarray]] = {}
+    names: dict[str, str] = {}
+    for folder in folders:
+        out = Path(folder)
+        experiment = experiment_of(out)
+        runs = load_runs(out, experiment)
+        log = read_run_log(out)
+        threshold = eval_threshold(experiment)
+        floor = FLOORS.get(experiment.env_id)
+        kwargs = f" {experiment.env_kwargs}" if experiment.env_kwargs else ""
+        lines += [
+            f"## {experiment.env_id}{kwargs}",
+            "",
+            f"{experiment.runs} runs x {experiment.trials} trials, seed {experiment.seed}; "
+            + (f"reward_threshold {threshold:g}." if threshold is not None else "no threshold."),
+            "",
+            "| system | final greedy return, IQM | steps to threshold | "
+            + (f"steps to {floor:g} | " if floor is not None else "")
+            + "code population | steps in all | CPU s per run |",
+            "|---|---:|---:|---:|---:|---:|" + ("---:|" if floor is not None else ""),
+        ]
+        finals = {}
+        for s in experiment.systems:
+            data = runs[s.label]
+            if not data:
+                continue
+            final = np.array([d["eval_return"][-1] for d in data])
+            finals[s.label] = final
+            names[s.label] = s.name
+            e = interval_estimate(final, "iqm", RESAMPLES, experiment.seed)
+            reach = "–" if threshold is None else _reach(data, threshold)
+            if floor is not None:
+                reach += f" | {_reach(data, floor)}"
+            population = [d["code_population"][-1] for d in data]
+            population = [p for p in population if math.isfinite(p)]
+            cpu = [
+                r["cpu_seconds"] for (label, _), r in log.items() if label == s.label
+                if isinstance(r.get("cpu_seconds"), float | int)
+            ]  # fmt: skip
+            total = np.mean([d["steps"].sum() for d in data])
+            lines.append(
+                f"| {s.name} | {_fmt(e, 2)} | {reach} | "
+                + (f"{np.mean(population):,.0f}" if population else "–")
+                + f" | {total:,.0f} | {np.mean(cpu):.1f} |"
+            )
+        lines.append("")
+        random = finals.get("monte-carlo")
+        if random is not None:
+            low = float(np.mean(random))
+            high = max(float(np.mean(v)) for v in finals.values())
+            if high > low:
+                for label, v in finals.items():
+                    normalised.setdefault(label, []).append((v - low) / (high - low))
+    atomic_write(Path("docs/results/tuning/comparison.md"), "\n".join(lines) + "\n")
+    if normalised:
+        # Every system over the environments it ran on: one pooled set of normalised runs.
+        scores = {names[k]: np.concatenate(v) for k, v in normalised.items()}
+        png = profile_png(
+            scores,
+            xlabel="τ: final greedy return, normalised per environment (random 0, best mean 1)",
+            title="Tuned against default FALCON: performance profile",
+            note="Pooled over the environments each system ran on. Band: 95 % stratified "
+            "bootstrap interval.",
+        )
+        atomic_write(Path("docs/figures/tuning_profile.png"), png)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
