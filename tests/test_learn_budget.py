@@ -140,3 +140,17 @@ def test_multidiscrete_hint_names_vector_envs():
     env.action_space = gym.spaces.MultiDiscrete([2, 2])
     with pytest.raises(ValueError, match="vector env"):
         make_agent("td-falcon", env)
+
+
+def test_sb3_learn_takes_both_budgets():
+    pytest.importorskip("stable_baselines3")
+    env = gym.make("CartPole-v1")
+    agent = make_agent("sb3-dqn", env, seed=0, learning_starts=10_000)
+    history = agent.learn(env, total_timesteps=60, seed=0)
+    steps = [r.steps for r in history]
+    assert sum(steps) >= 60 > sum(steps[:-1])  # the episode that reached 60, played to its end
+    assert len(agent.learn(env, trials=2)) == 2
+    with pytest.raises(ValueError, match="exactly one budget"):
+        agent.learn(env)
+    with pytest.raises(ValueError, match="trials must be a non-negative integer, got 2.9"):
+        agent.learn(env, trials=2.9)
