@@ -44,6 +44,45 @@ def _reach(data, threshold: float) -> str:
     return f"{np.mean(hit):,.0f} ({len(hit)}/{len(data)})" if hit else f"never (0/{len(data)})"
 
 
+def studies_table(root: Path = Path("docs/results/tuning")) -> list[str]:
+    """One row per committed study: its budget, best objective and most important parameters."""
+    import csv
+
+    lines = [
+        "## The studies",
+        "",
+        "Objective: the mean over 3 sweep seeds of the area under the greedy-evaluation curve "
+        "(the mean of the evaluations' mean returns; 5 greedy episodes per evaluation, 10 "
+        "evaluations per run). Nodes and final greedy returns are the best trial's, per seed.",
+        "",
+        "| study | trials (complete / pruned / failed) | run length | best objective | "
+        "best trial's final greedy returns | its nodes | most important parameters |",
+        "|---|---:|---:|---:|---|---|---|",
+    ]
+    for folder in sorted(p for p in root.iterdir() if (p / "trials.csv").exists()):
+        with (folder / "trials.csv").open() as f:
+            rows = list(csv.DictReader(f))
+        states = [r["state"] for r in rows]
+        complete = [r for r in rows if r["state"] == "COMPLETE"]
+        if not complete:
+            continue
+        best = max(complete, key=lambda r: float(r["value"]))
+        importances = []
+        if (folder / "importances.csv").exists():
+            with (folder / "importances.csv").open() as f:
+                importances = [
+                    f"{r['parameter']} {float(r['importance']):.2f}"
+                    for r in list(csv.DictReader(f))[:3]
+                ]
+        lines.append(
+            f"| {folder.name} | {states.count('COMPLETE')} / {states.count('PRUNED')} / "
+            f"{states.count('FAIL')} | {best['last_checkpoint']} trials | "
+            f"{float(best['value']):.3g} | {best['seed_final_returns']} | "
+            f"{best['final_code_population']} | {', '.join(importances) or '–'} |"
+        )
+    return lines + [""]
+
+
 def main(folders: list[str]) -> None:
     lines = [
         "# Tuned against default: final greedy return, steps to threshold, CPU",
@@ -108,6 +147,7 @@ def main(folders: list[str]) -> None:
             if high > low:
                 for label, v in finals.items():
                     normalised.setdefault(label, []).append((v - low) / (high - low))
+    lines += studies_table()
     atomic_write(Path("docs/results/tuning/comparison.md"), "\n".join(lines) + "\n")
     if normalised:
         # Every system over the environments it ran on: one pooled set of normalised runs.
