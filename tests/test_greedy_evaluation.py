@@ -87,3 +87,19 @@ def test_bad_evaluation_tables_are_refused():
     data["figures"].append({"name": "ev", "metric": "eval_return"})
     with pytest.raises(ConfigError, match=r"needs an \[evaluation\] table"):
         parse_experiment(data)
+
+
+def test_a_results_directory_made_before_evaluation_still_loads(tmp_path):
+    import shutil
+    from pathlib import Path
+
+    from flfalcon.experiments import experiment_of
+    from flfalcon.experiments.summary import write_summary
+
+    stored = Path(__file__).parents[1] / "docs" / "results" / "deep-rl-classic" / "cartpole"
+    out = shutil.copytree(stored, tmp_path / "cartpole")
+    experiment = experiment_of(out)
+    assert experiment.evaluation is None
+    csv_path, md_path = write_summary(out, experiment)
+    assert csv_path.read_bytes() == (stored / "summary.csv").read_bytes()
+    assert "IQM" in md_path.read_text() and "Greedy evaluation" not in md_path.read_text()
