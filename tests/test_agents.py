@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import pickle
+import re
 import zipfile
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -16,6 +18,7 @@ from flfalcon.agents import (
     FalconConfig,
     ModelFileError,
     QLearningAgent,
+    QLearningConfig,
     RandomAgent,
     load_agent,
     make_agent,
@@ -81,29 +84,39 @@ def test_traced_step_on_a_hand_built_minefield():
     # simulator's and the hybrid reading.)
     np.testing.assert_allclose(agent.q_values(obs), [0.5, 0.5, q1, 0.5, 0.5])
 
-    # Steps 2 and 3: straight on twice; the last reaches the target. At a success terminal
-    # max Q(s', a') = 1, so TD = 1 + 0.5 · 1 − Q(s, a).
+    # Step 2: straight on to (8, 6), reward 1/2; sonar 3 now reads 1/8 instead of 1/9. s' =
+    # (8, 6) matches node 0 (below), which reads Q = q1, so TD = 1/2 + 0.5 · q1 − q1 and
+    # Q_new = q1 + 0.1 · TD · (1 − q1) > q1. Node 0 resonates (state match 5.93/6 ≥ 0.95,
+    # reward match q1 + (1 − Q_new) ≥ ρ^3 = 0.5) and (1) with β = 1 keeps x ∧ w: the reward
+    # field becomes (min(q1, Q_new), min(1 − q1, 1 − Q_new)) = (q1, 1 − Q_new).
     obs = next_obs
     next_obs, reward, terminated, truncated, info = env.step(STRAIGHT)
+    assert reward == pytest.approx(1 / 2)
     agent.observe(obs, STRAIGHT, reward, next_obs, terminated, truncated, info)
+    q2 = q1 + 0.1 * (1 / 2 + 0.5 * q1 - q1) * (1 - q1)
+    assert agent.code_population == 1
+    np.testing.assert_allclose(agent.network.templates()[0, 23:], [q1, 1 - q2])
+
+    # Step 3 starts at (8, 6): sonar (1/9, 1/7, 1/7, 1/7, 1/8). Against node 0's state template
+    # (s1 ∧ s2: sonar (1/9, 1/8, 1/9, 1/8, 1/8), complements (8/9, 7/8, 7/8, 7/8, 7/8)) the
+    # overlap is 0.5972 + (8/9 + 3 · 6/7 + 7/8) + 1 (the bearing) = 5.9325 of |x| = 6: match
+    # 0.98876 ≥ ρ^1, so the lookup reads node 0's Q, q1, not the initial 0.5.
     obs = next_obs
-    q_before = agent.q_values(obs)[STRAIGHT]
     matches = agent.network.match([encoded(obs), np.eye(5)[STRAIGHT], np.ones(2)])
-    # The lookup returns a learned node only if one matches the state at vigilance 0.95.
-    if (matches[:, 0] >= 0.95).any():
-        assert q_before != 0.5
-    else:
-        assert q_before == 0.5
+    overlap = (1 / 9 + 1 / 8 + 1 / 9 + 1 / 8 + 1 / 8) + (8 / 9 + 3 * 6 / 7 + 7 / 8) + 1
+    assert matches[0, 0] == pytest.approx(overlap / 6)
+    q_before = agent.q_values(obs)[STRAIGHT]
+    assert q_before == pytest.approx(q1)
     next_obs, reward, terminated, truncated, info = env.step(STRAIGHT)
     assert terminated and info["outcome"] == "success" and reward == 1.0
-    population = agent.code_population
     agent.observe(obs, STRAIGHT, reward, next_obs, terminated, truncated, info)
-    q_success = q_before + 0.1 * (1.0 + 0.5 * 1.0 - q_before) * (1 - q_before)
-    q_learned = agent.q_values(obs)[STRAIGHT]
-    if agent.code_population > population:
-        assert q_learned == pytest.approx(q_success)
-    else:  # eq. (1) with β = 1 learns x ∧ w: the stored Q can only go down.
-        assert q_learned == pytest.approx(min(q_before, q_success))
+    # At a success terminal max Q(s', a') = 1: TD = 1 + 0.5 · 1 − q1. Node 0 resonates again
+    # (reward match q1 + (1 − Q_success) = 0.95 ≥ 0.5), so no node is added, and x ∧ w keeps
+    # Q = q1 and 1 − Q_success.
+    q_success = q1 + 0.1 * (1.0 + 0.5 * 1.0 - q1) * (1 - q1)
+    assert agent.code_population == 1
+    np.testing.assert_allclose(agent.network.templates()[0, 23:], [q1, 1 - q_success])
+    assert agent.q_values(obs)[STRAIGHT] == pytest.approx(q1)
 
 
 def test_traced_mine_step_uses_zero_at_a_failure_terminal():
@@ -325,9 +338,10 @@ def test_falcon_learns_minefield_far_better_than_random():
 
 def test_td_falcon_learns_frozen_lake_better_than_random():
     # A toy-text domain with a Discrete observation (one-hot coded) and no polarity in info.
-    # Measured (seeds 0-5): td-falcon 0.04-0.07 success over the last 100 of 300 trials, mean
-    # 0.053; random 0.008. Release 0.1's hybrid lookup, which reads another action's node at
-    # the same state, reached 0.14 (q_lookup="hybrid"); issue 13 works on such domains.
+    # Measured (seeds 0-5), success over the last 100 of 300 trials: td-falcon 0.37, 0.49,
+    # 0.51, 0.41, 0.48, 0.44 (seeds 0-2: mean 0.457); random 0.00, 0.01, 0.01, 0.03, 0.00,
+    # 0.00 (seeds 0-2: 0.007). The threshold, random + 0.30, sits 0.15 below the measured
+    # mean: a run that loses a third of its success fails it.
     def late_success(name, seed):
         env = gym.make("FrozenLake-v1", is_slippery=False, max_episode_steps=100)
         agent = make_agent(name, env, seed=seed)
@@ -336,7 +350,7 @@ def test_td_falcon_learns_frozen_lake_better_than_random():
     seeds = (0, 1, 2)
     falcon = np.mean([late_success("td-falcon", s) for s in seeds])
     random = np.mean([late_success("monte-carlo", s) for s in seeds])
-    assert falcon > random + 0.03, (falcon, random)
+    assert falcon > random + 0.30, (falcon, random)
 
 
 def test_training_history_records():
@@ -537,3 +551,26 @@ def test_numba_and_numpy_kernels_train_identically():
         runs.append((agent.learn(env, 60, seed=4).to_dicts(), agent.network.templates().copy()))
     assert runs[0][0] == runs[1][0]
     np.testing.assert_array_equal(runs[0][1], runs[1][1])
+
+
+def test_q_learning_preset_names_its_own_learning_rate_and_exploration():
+    from flfalcon.agents.presets import PRESET_TABLE
+
+    text = PRESET_TABLE["q-learning"].description
+    alpha = float(re.search(r"α = ([0-9.]+)", text).group(1))
+    assert alpha == QLearningConfig().td_learning_rate != FalconConfig().td_learning_rate
+    assert "uniform exploration" in text
+
+
+def test_q_learning_explores_uniformly_as_the_docs_say():
+    env = minefield()
+    obs, _ = place(env, start=(8, 8), heading=N, target=(8, 5))
+    agent = make_agent("q-learning", env, seed=0, initial_epsilon=1.0, min_epsilon=1.0)
+    agent.observe(obs, STRAIGHT, 0.0, obs, True, False, {"polarity": 0, "outcome": "mine"})
+    assert agent.q_values(obs)[STRAIGHT] < QLearningConfig().initial_q  # known to fail
+    # Still drawn: uniform over all 5 actions (300 draws miss one with p < 1e-28).
+    assert {agent.act(obs, {}) for _ in range(300)} == set(range(5))
+    docs = Path(__file__).resolve().parents[1] / "docs"
+    text = " ".join(" ".join(p.read_text(encoding="utf-8").split()) for p in docs.glob("*.md"))
+    assert "Q-learning explores uniformly" in text
+    assert "FALCON's default (`exploration = \"knowledge_based\"`)" in text

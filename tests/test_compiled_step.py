@@ -16,7 +16,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from flfalcon.agents import PRESETS, FalconAgent, falcon_step, make_agent
+from flfalcon.agents import PRESETS, FalconAgent, falcon_step, make_agent, preset_config
 from flfalcon.art import kernels, norm
 from flfalcon.experiments.storage import csv_text
 
@@ -63,24 +63,39 @@ def test_compiled_step_trains_pursuit_identically(preset):
     assert_same_run("flfalcon/PursuitEvasion-v0", PURSUIT_KWARGS, preset, 150)
 
 
-@pytest.mark.parametrize(
-    ("preset", "overrides"),
-    [
-        ("fl-falcon-polarizedq", {"q_lookup": "simulator"}),
-        ("fl-falcon-polarizedq", {"q_lookup": "hybrid"}),
-        ("fl-falcon-estq", {"age_unit": "steps"}),
-        ("fl-falcon-polarizedq", {"exploration": "knowledge_based"}),
-        ("td-falcon", {"terminal_update": "assign", "reinforce_new_nodes": False}),
-        ("fl-falcon-certaintyq", {"one_hot_coding": "complement", "dca_choice_fields": "state"}),
-        (
-            "td-falcon-qpolar-estq-bilearn",
-            {"overwrite_on_perfect_mismatch": True, "qpolar_update": "polarity"},
-        ),
-        ("td-falcon-rva", {"confidence_reinforcement": "always", "adaptation_signal": "estimated"}),
-    ],
-)
+@pytest.mark.parametrize("preset", FALCON_PRESETS)
+def test_compiled_step_trains_pursuit_v1_identically(preset):
+    assert_same_run("flfalcon/PursuitEvasion-v1", {}, preset, 100)
+
+
+# Each reading away from its preset's value (test_every_reading_override_changes_its_preset).
+READING_OVERRIDES = [
+    ("fl-falcon-polarizedq", {"q_lookup": "simulator"}),
+    ("fl-falcon-polarizedq", {"q_lookup": "hybrid"}),
+    ("fl-falcon-estq", {"age_unit": "steps"}),
+    ("fl-falcon-polarizedq", {"exploration": "uniform"}),
+    ("td-falcon", {"exploration": "uniform", "terminal_update": "assign"}),
+    ("td-falcon", {"terminal_update": "assign", "reinforce_new_nodes": False}),
+    ("fl-falcon-certaintyq", {"one_hot_coding": "complement", "dca_choice_fields": "state"}),
+    (
+        "td-falcon-qpolar-estq-bilearn",
+        {"overwrite_on_perfect_mismatch": True, "qpolar_update": "polarity"},
+    ),
+    ("td-falcon-rva", {"confidence_reinforcement": "always", "adaptation_signal": "polarized"}),
+]
+
+
+@pytest.mark.parametrize(("preset", "overrides"), READING_OVERRIDES)
 def test_compiled_step_follows_every_reading(preset, overrides):
     assert_same_run("flfalcon/Minefield-v0", {}, preset, 150, **overrides)
+
+
+def test_every_reading_override_changes_its_preset():
+    # An override to the value the preset already has would compare nothing new.
+    for preset, overrides in READING_OVERRIDES:
+        config = preset_config(preset)
+        for name, value in overrides.items():
+            assert getattr(config, name) != value, (preset, name, value)
 
 
 @pytest.mark.parametrize("preset", ["td-falcon", "fl-falcon-polarizedq", "fl-falcon-estq"])
@@ -107,6 +122,8 @@ def test_compiled_step_trains_other_environments_identically(preset, env_id, env
         {"td_update": "bounded", "reward_field_update": "template", "polarity_rule": "td_error"},
         {"terminal_values": "outcome", "action_selection": "direct_code_access"},
         {"reward_range": (-100.0, 0.0), "epsilon_schedule": "trials", "epsilon_decay": 0.01},
+        # The terminal value assigned after the last reward (no further reward).
+        {"terminal_update": "assign", "exploration": "uniform"},
     ],
 )
 def test_compiled_step_follows_the_generic_alternatives(overrides):

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -16,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import tomllib
 
 from experiment_helpers import csv_bytes, default_sigint
 from flfalcon.agents.base import TRIAL_FIELDS, TrialRecord
@@ -564,3 +566,22 @@ def test_a_run_steps_flfalcons_own_env_without_the_checking_wrappers_and_the_sam
     unwrapped = backends.run_task(task).csv
     monkeypatch.setattr(backends, "_driven_env", lambda env: env)
     assert backends.run_task(task).csv == unwrapped
+
+
+def test_experiment_files_name_summaries_of_their_own_environment():
+    # A file that says its outputs match docs/figures/X_summary.csv must name the summary of
+    # its own environment: X_summary.md says which environment it was run on.
+    root = Path(__file__).resolve().parents[1]
+    files = [
+        *root.glob("src/flfalcon/experiments/presets/**/*.toml"),
+        *root.glob("docs/experiments/*.toml"),
+    ]
+    named = 0
+    for path in files:
+        text = path.read_text(encoding="utf-8")
+        env_id = tomllib.loads(text)["environment"]["id"]
+        for summary in re.findall(r"docs/figures/[\w/-]+_summary\.csv", text):
+            report = (root / summary).with_suffix(".md").read_text(encoding="utf-8")
+            assert f"Environment `{env_id}`" in report, (path.name, summary, env_id)
+            named += 1
+    assert named >= 1

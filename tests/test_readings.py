@@ -146,9 +146,12 @@ def test_knowledge_based_exploration_keeps_every_valid_action_when_all_fail():
     agent = make_agent(
         "td-falcon", env(), seed=0, exploration="knowledge_based", initial_epsilon=1.0
     )
-    mask = np.array([False, False, True, False, False])  # only straight is valid
-    agent.observe(S, STRAIGHT, 0.0, S_NEXT, True, False, {"polarity": 0, "outcome": "mine"})
-    assert {agent.act(S, {"action_mask": mask}) for _ in range(20)} == {STRAIGHT}
+    mask = np.array([True, False, True, False, False])  # left and straight are valid
+    for action in (LEFT, STRAIGHT):  # a mine either way: each Q(S, a) = 0.475 < 0.5
+        agent.observe(S, action, 0.0, S_NEXT, True, False, {"polarity": 0, "outcome": "mine"})
+    np.testing.assert_allclose(agent.q_values(S)[[LEFT, STRAIGHT]], [0.475, 0.475])
+    # Both stay; 100 draws miss one of two actions with p = 2 · 0.5^100.
+    assert {agent.act(S, {"action_mask": mask}) for _ in range(100)} == {LEFT, STRAIGHT}
 
 
 def test_q_learning_has_its_own_learning_rate_the_simulators():
@@ -183,3 +186,31 @@ def test_a_saved_config_without_the_new_readings_keeps_release_0_1s():
     old = FalconConfig.from_dict(data)
     assert old.q_lookup == "hybrid" and old.exploration == "uniform"
     assert FalconConfig.from_dict(FalconConfig().to_dict()) == FalconConfig()
+
+
+@pytest.mark.parametrize("kernel", ["numpy", "numba"])
+@pytest.mark.parametrize(
+    ("reward_range", "reward", "expected"),
+    [
+        # No map: the value of no further reward is 0, so Q_new = r + γ · 0 = r.
+        (None, 0.7, 0.7),
+        # reward_range (-1, 1), γ = 0.5: a = 0.5 / 2 = 0.25, b = 0.25; r = 1 maps to 0.5 and
+        # no further reward to b / (1 - γ) = 0.5, so Q_new = 0.5 + 0.5 · 0.5 = 0.75, the
+        # mapped return a · 1 + b / (1 - γ).
+        ((-1.0, 1.0), 1.0, 0.75),
+    ],
+)
+def test_assigned_terminal_q_keeps_the_last_reward_with_no_further_reward(
+    kernel, reward_range, reward, expected
+):
+    agent = make_agent(
+        "td-falcon",
+        env(),
+        seed=0,
+        terminal_update="assign",
+        terminal_values="no_further_reward",
+        reward_range=reward_range,
+        search_kernel=kernel,
+    )
+    agent.observe(S, STRAIGHT, reward, S_NEXT, True, False, {"outcome": "success"})
+    assert agent.network.templates()[0, -2] == pytest.approx(expected)

@@ -58,6 +58,7 @@ from flfalcon.rules import (
     td_error_polarity,
     temporal_difference_error,
 )
+from flfalcon.rules.bounded_q import assigned_terminal_q
 
 STATE, ACTION, REWARD = 0, 1, 2
 _STATE_AND_ACTION = np.array([STATE, ACTION])
@@ -629,10 +630,11 @@ class FalconAgent(Agent):
             next_max = float(next_q[mask].max() if mask.any() else next_q.max())
 
         # 2. Bounded Q-learning, (2)(3); or, with terminal_update = "assign", the terminal
-        # value itself, as the pack's code sets it.
+        # value assigned outright (the pack's code), after the last reward where it is owed.
         td_error = temporal_difference_error(scaled, next_max, q, c.discount)
         if terminated and c.terminal_update == "assign":
-            q_new = next_max
+            outcome = c.terminal_values == "outcome"
+            q_new = assigned_terminal_q(scaled, next_max, c.discount, outcome)
         elif c.td_update == "bounded":
             q_new = bounded_q_update(q, td_error, c.td_learning_rate)
         else:

@@ -42,6 +42,7 @@ from flfalcon.art.equations import (
     standard_template_learning_scalar,
 )
 from flfalcon.rules.bounded_q import (
+    assigned_terminal_q,
     bounded_q_update_scalar,
     temporal_difference_error_scalar,
 )
@@ -97,7 +98,7 @@ AVAILABLE = kernels.AVAILABLE
     I_ADAPTATION,  # 0 none, 1 downward, 2 bidirectional
     I_ESTIMATED_SIGNAL,
     I_QPOLAR_POLARITY_ONLY,
-    I_TERMINAL_ASSIGN,
+    I_TERMINAL_ASSIGN,  # 0 bootstrap; assign: 1 with outcome values, 2 with no further reward
     I_REINFORCE_ALWAYS,
     I_REINFORCE_NEW_NODES,
     I_AGE_IN_STEPS,
@@ -109,6 +110,7 @@ AVAILABLE = kernels.AVAILABLE
 ) = range(17)
 
 Q_ESTIMATE_CODES = {"bounded": 0, "qpolar": 1, "certainty": 2}
+TERMINAL_ASSIGN_OUTCOME, TERMINAL_ASSIGN_TARGET = 1, 2
 ADAPTATION_CODES = {"none": 0, "downward": 1, "bidirectional": 2}
 
 STATE, ACTION, REWARD = 0, 1, 2
@@ -145,7 +147,9 @@ def parameter_vectors(config, network) -> tuple[np.ndarray, np.ndarray]:
     ints[I_ADAPTATION] = ADAPTATION_CODES[c.reward_vigilance_adaptation]
     ints[I_ESTIMATED_SIGNAL] = c.adaptation_signal == "estimated"
     ints[I_QPOLAR_POLARITY_ONLY] = c.qpolar_update == "polarity"
-    ints[I_TERMINAL_ASSIGN] = c.terminal_update == "assign"
+    if c.terminal_update == "assign":
+        outcome = c.terminal_values == "outcome"
+        ints[I_TERMINAL_ASSIGN] = TERMINAL_ASSIGN_OUTCOME if outcome else TERMINAL_ASSIGN_TARGET
     ints[I_REINFORCE_ALWAYS] = c.confidence_reinforcement == "always"
     ints[I_REINFORCE_NEW_NODES] = c.reinforce_new_nodes
     ints[I_AGE_IN_STEPS] = c.age_unit == "steps"
@@ -460,7 +464,8 @@ def _build(digest):
         # 2. Bounded Q-learning, or the terminal value assigned.
         td_error = temporal_difference_error_scalar(reward, next_max, q, fp[F_DISCOUNT])
         if terminated and ip[I_TERMINAL_ASSIGN]:
-            q_new = next_max
+            outcome = ip[I_TERMINAL_ASSIGN] == TERMINAL_ASSIGN_OUTCOME
+            q_new = assigned_terminal_q(reward, next_max, fp[F_DISCOUNT], outcome)
         elif ip[I_PLAIN_TD]:
             q_new = mapped_q_update(q, td_error, fp[F_TD_RATE])
         else:

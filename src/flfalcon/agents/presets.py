@@ -120,7 +120,10 @@ _PRESET_LIST = (
         "Q-learning",
         "q-learning",
         {},
-        "tabular Q-learning on the exact observation, TD-FALCON's ε schedule, α, γ, initial Q",
+        (
+            "tabular Q-learning on the exact observation, TD-FALCON's ε schedule, γ and "
+            "initial Q, its own α = 0.5 (the simulator's QAlpha), uniform exploration"
+        ),
     ),
     Preset(
         "monte-carlo",

@@ -17,6 +17,7 @@ import numpy as np
 from flfalcon.art.kernels import jitable
 
 __all__ = [
+    "assigned_terminal_q",
     "bootstrap_value",
     "bootstrap_value_scalar",
     "bounded_q_update",
@@ -74,6 +75,20 @@ def bootstrap_value_scalar(next_max_q, terminated, success):
     if terminated:
         return 1.0 if success else 0.0
     return next_max_q
+
+
+@jitable
+def assigned_terminal_q(reward, terminal_value, discount, outcome):
+    """Q_new of a terminal step under ``terminal_update = "assign"``, which skips (2).
+
+    With the outcome terminal values (``outcome`` true, the pack's code) the terminal value
+    stands for the trial's outcome, and Q_new is that value itself: 1 at a success, 0 at a
+    failure. With "no further reward" the terminal value is what follows the last reward, so
+    Q_new = r + γ V, eq. (3)'s target: assigning V alone would drop the last step's reward.
+    """
+    if outcome:
+        return terminal_value
+    return reward + discount * terminal_value
 
 
 def temporal_difference_error(reward, next_max_q, q, discount=0.5):
