@@ -573,4 +573,4 @@ def test_q_learning_explores_uniformly_as_the_docs_say():
     docs = Path(__file__).resolve().parents[1] / "docs"
     text = " ".join(" ".join(p.read_text(encoding="utf-8").split()) for p in docs.glob("*.md"))
     assert "Q-learning explores uniformly" in text
-    assert "FALCON's default (`exploration = \"knowledge_based\"`)" in text
+    assert 'FALCON\'s default (`exploration = "knowledge_based"`)' in text

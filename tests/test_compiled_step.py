@@ -9,6 +9,10 @@ Python functions they are.
 from __future__ import annotations
 
 import functools
+import io
+import os
+import subprocess
+import sys
 
 import gymnasium as gym
 import numpy as np
@@ -502,3 +506,31 @@ def test_kernels_cache_key_follows_the_rules():
     finally:
         bounded_q.bounded_q_value.__code__ = original
     assert falcon_step._digest() == before
+
+
+def test_the_first_compile_is_announced_once_and_only_when_the_cache_is_cold(monkeypatch, capsys):
+    monkeypatch.setattr(falcon_step, "_compile_announced", False)
+    monkeypatch.setattr(falcon_step, "step_cache_is_cold", lambda: False)
+    assert not falcon_step.announce_first_compile(io.StringIO())  # warm: nothing to say
+    monkeypatch.setattr(falcon_step, "step_cache_is_cold", lambda: True)
+    make_agent("td-falcon", gym.make("flfalcon/Minefield-v0"))  # a compiled agent says it
+    make_agent("td-falcon", gym.make("flfalcon/Minefield-v0"))  # once
+    assert capsys.readouterr().err == falcon_step.FIRST_COMPILE_NOTICE
+    assert "half a minute" in falcon_step.FIRST_COMPILE_NOTICE
+
+
+def test_a_cold_step_cache_is_told_from_a_warm_one(tmp_path):
+    env = gym.make("flfalcon/Minefield-v0")
+    make_agent("td-falcon", env, seed=0).learn(env, 1, seed=0)  # compiled and cached here
+    assert not falcon_step.step_cache_is_cold()
+    check = "from flfalcon.agents import falcon_step; print(falcon_step.step_cache_is_cold())"
+    found = {}
+    for name, cache_dir in (("warm", None), ("cold", str(tmp_path))):
+        environment = dict(os.environ)  # warm: the cache this process wrote
+        if cache_dir is not None:  # an empty cache: what a new installation has
+            environment["NUMBA_CACHE_DIR"] = cache_dir
+        result = subprocess.run(
+            [sys.executable, "-c", check], env=environment, capture_output=True, text=True
+        )
+        found[name] = result.stdout.strip()
+    assert found == {"warm": "False", "cold": "True"}

@@ -503,3 +503,119 @@ def test_symbolic_minigrid_observes_cell_and_heading_by_hand():
     # Every rule names one value of each group, labelled from the space.
     text = str(agent.rules()[0])
     assert text.startswith("IF obs[0] = 1 AND obs[1] = 1 AND obs[2] = ") and "THEN action" in text
+
+
+def test_symbolic_minigrid_observes_doorkey_key_and_door_by_hand():
+    pytest.importorskip("minigrid")
+    env = gym.make("flfalcon/MiniGridSymbolic-v0", env_id="MiniGrid-DoorKey-5x5-v0")
+    assert env.observation_space == gym.spaces.MultiDiscrete([5, 5, 4, 2, 3, 5, 5, 5, 5])
+    # Seed 0: the agent at (1, 3) facing west, the key at (1, 2), the locked door at (2, 1),
+    # the goal at (3, 3). Observation: cell, heading, key carried, door state, key, door.
+    obs, _ = env.reset(seed=0)
+    assert obs.tolist() == [1, 3, 2, 0, 2, 1, 2, 2, 1]
+    right, forward, pickup, toggle = 1, 2, 3, 5
+    expected = [
+        (right, [1, 3, 3, 0, 2, 1, 2, 2, 1]),  # facing north, the key ahead
+        (pickup, [1, 3, 3, 1, 2, 0, 0, 2, 1]),  # carried: the key's cell reads (0, 0)
+        (forward, [1, 2, 3, 1, 2, 0, 0, 2, 1]),
+        (forward, [1, 1, 3, 1, 2, 0, 0, 2, 1]),
+        (right, [1, 1, 0, 1, 2, 0, 0, 2, 1]),  # facing the locked door (state 2)
+        (toggle, [1, 1, 0, 1, 0, 0, 0, 2, 1]),  # the key opens it (state 0)
+        (forward, [2, 1, 0, 1, 0, 0, 0, 2, 1]),  # in the doorway
+        (forward, [3, 1, 0, 1, 0, 0, 0, 2, 1]),
+        (right, [3, 1, 1, 1, 0, 0, 0, 2, 1]),
+        (forward, [3, 2, 1, 1, 0, 0, 0, 2, 1]),
+    ]
+    for action, values in expected:
+        obs, reward, terminated, truncated, _ = env.step(action)
+        assert obs.tolist() == values and reward == 0 and not terminated, action
+    obs, reward, terminated, truncated, _ = env.step(forward)  # onto the goal
+    assert obs.tolist()[:2] == [3, 3] and terminated and not truncated
+    assert reward == pytest.approx(1 - 0.9 * 11 / 250)  # 11 steps of DoorKey-5x5's 250
+    # Another layout moves the door: seed 1's door row, read from MiniGrid's own grid.
+    obs, _ = env.reset(seed=1)
+    base = env.unwrapped
+    cells = [(x, y) for x in range(5) for y in range(5)]
+    door = [c for c in cells if getattr(base.grid.get(*c), "type", None) == "door"]
+    assert [tuple(obs[7:9].tolist())] == door and obs[4] == 2
+
+
+def test_symbolic_minigrid_refuses_layouts_it_cannot_represent():
+    pytest.importorskip("minigrid")
+    with pytest.raises(ValueError, match="MiniGrid-Empty-\\* and MiniGrid-DoorKey-\\*.*FourRooms"):
+        gym.make("flfalcon/MiniGridSymbolic-v0", env_id="MiniGrid-FourRooms-v0")
+    # A grid that holds what the observation leaves out is refused at reset, not observed.
+    from minigrid.core.world_object import Ball
+
+    env = gym.make("flfalcon/MiniGridSymbolic-v0", env_id="MiniGrid-DoorKey-5x5-v0")
+    base = env.unwrapped
+    make_grid = base._gen_grid
+
+    def with_a_ball(width, height):
+        make_grid(width, height)
+        base.grid.set(3, 1, Ball("red"))
+
+    base._gen_grid = with_a_ball
+    with pytest.raises(ValueError, match="ball at \\(3, 1\\)"):
+        env.reset(seed=0)
+
+
+def test_td_falcon_learns_doorkey_through_the_symbolic_observation():
+    # Measured, mean return over trials 101-150 of 150: td-falcon 0.864 (seed 0), uniformly
+    # random actions 0.03 (300 episodes). Under the cell-and-heading observation DoorKey was
+    # unlearnable (0.00). The threshold, random + 0.5, sits 0.3 below the measured return.
+    pytest.importorskip("minigrid")
+
+    def late_return(name, seed):
+        env = gym.make("flfalcon/MiniGridSymbolic-v0", env_id="MiniGrid-DoorKey-5x5-v0")
+        agent = make_agent(name, env, seed=seed)
+        return agent.learn(env, trials=150, seed=seed).column("episode_return")[-50:].mean()
+
+    falcon = late_return("td-falcon", 0)
+    random = late_return("monte-carlo", 0)
+    assert falcon > random + 0.5, (falcon, random)
+
+
+def test_an_image_that_collapses_into_a_node_per_action_is_warned_about():
+    pytest.importorskip("minigrid")
+    from minigrid.wrappers import ImgObsWrapper
+
+    env = ImgObsWrapper(gym.make("MiniGrid-Empty-5x5-v0"))
+    assert env.observation_space.shape == (7, 7, 3)
+    agent = make_agent("td-falcon", env, seed=0)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        history = agent.learn(env, 30, seed=0)
+    messages = [str(w.message) for w in caught if "cannot be told apart" in str(w.message)]
+    assert history.column("steps").sum() > 1000
+    assert agent.code_population <= 14  # 7 actions: two nodes each at most
+    assert len(messages) == 1  # once, after 1000 learning steps
+    assert "147-value box observation" in messages[0]
+
+
+def test_the_separation_check_speaks_only_when_the_states_clearly_collapse():
+    image = ObservationEncoder(gym.spaces.Box(0, 255, (7, 7, 3), dtype=np.uint8))
+    assert image.inseparable_states_message(7, 7, 1000) is not None
+    assert image.inseparable_states_message(15, 7, 1000) is None  # over 2 nodes an action
+    # A few continuous values (CartPole's 4) or one-hot groups (Taxi's 500 states) separate
+    # states exactly or by intervals, however few nodes.
+    for space in (gym.spaces.Box(-1, 1, (4,)), gym.spaces.Discrete(500)):
+        assert ObservationEncoder(space).inseparable_states_message(2, 2, 1000) is None
+
+
+def test_scalar_observation_bounds_bound_every_component():
+    env = gym.make("CartPole-v1")
+    agent = make_agent("td-falcon", env, observation_bounds=(0, 10))
+    assert agent.encoder.low.tolist() == [0.0] * 4 and agent.encoder.high.tolist() == [10.0] * 4
+    assert agent.encoder.running.size == 0  # no running bounds: the user's replace them
+    np.testing.assert_allclose(
+        agent.encoder.encode(np.array([5.0, 0.0, 10.0, 2.5], dtype=np.float32)),
+        [0.5, 0.0, 1.0, 0.25, 0.5, 1.0, 0.0, 0.75],
+    )
+    # A number on one side, a list on the other; and it is saved as it was given.
+    mixed = make_agent("td-falcon", env, observation_bounds=(-5, [1, 2, 3, 4]))
+    assert mixed.encoder.low.tolist() == [-5.0] * 4
+    assert mixed.encoder.high.tolist() == [1.0, 2.0, 3.0, 4.0]
+    assert FalconConfig.from_dict(agent.config.to_dict()).observation_bounds == (0.0, 10.0)
+    with pytest.raises(ValueError, match="two numbers .* or two lists of numbers"):
+        make_agent("td-falcon", env, observation_bounds=("low", "high"))

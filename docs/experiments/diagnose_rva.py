@@ -34,47 +34,72 @@ import gymnasium as gym
 import numpy as np
 
 import flfalcon
-from flfalcon.agents.falcon import ACTION, FalconAgent
+from flfalcon.agents.falcon import ACTION, STATE, FalconAgent
 from flfalcon.experiments.seeds import run_seeds
 
 
-def diagnose(run: int, trials: int = 2000, seed: int = 2015) -> None:
+def explores_next(agent: FalconAgent) -> bool:
+    """Whether the agent's next ``act`` explores by ε, read from a copy of its generator: act
+    draws this number first, so the agent's own stream is left as it is."""
+    probe = np.random.Generator(type(agent.rng.bit_generator)())
+    probe.bit_generator.state = agent.rng.bit_generator.state
+    return probe.random() < agent.epsilon
+
+
+def dca_node(agent: FalconAgent, obs, reward_vigilance: float) -> int:
+    """The node Direct Code Access finds for ``obs`` under ``reward_vigilance``, on the network
+    as it is, by the search act makes (without touching the agent's caches)."""
+    net = agent.network
+    c = agent.config
+    x, state_norm = agent.encoder.encode_with_norm(obs)
+    return net.search_fields(
+        (net.field_overlap(STATE, x), net.template_norms(ACTION), net.component(agent._reward_row)),
+        (state_norm, *agent._dca_norms),
+        (c.state_vigilance, c.perform_action_vigilance, reward_vigilance),
+        agent._dca_fields,
+    ).node
+
+
+def diagnose(
+    run: int, trials: int = 2000, seed: int = 2015, block: int = 500, kernel: str = "auto"
+) -> list[dict]:
+    """Per ``block`` trials, the DCA steps and those the adapted ρ³ changed; returns them.
+
+    Worked out beside each ``act`` call, on the network as that step finds it, so the counts
+    hold whichever path runs the step (the compiled one by default; ``kernel`` is the agent's
+    search_kernel).
+    """
     seeds = run_seeds(seed, run)
     env = gym.make("flfalcon/Minefield-v0", layout="per_run")
-    agent = flfalcon.make_agent("td-falcon-rva", env, seed=seeds.agent_seed)
+    agent = flfalcon.make_agent("td-falcon-rva", env, seed=seeds.agent_seed, search_kernel=kernel)
     assert isinstance(agent, FalconAgent)
     counts = {"dca": 0, "changed": 0}
     vigilances = []
-    original = agent._direct_code_access
+    act = agent.act
 
-    def watched(obs):
-        node = original(obs)
-        net = agent.network
-        if net.n_nodes:
-            _, state_norm, state_overlap = agent._state(obs)
-            c = agent.config
-            without = net.search_fields(
-                (state_overlap, net.template_norms(ACTION), net.component(agent._reward_row)),
-                (state_norm, *agent._dca_norms),
-                (c.state_vigilance, c.perform_action_vigilance, 0.0),
-                agent._dca_fields,
-            ).node
+    def watched_act(obs, info=None):
+        if agent.network.n_nodes and not explores_next(agent):  # act runs DCA
+            node = dca_node(agent, obs, agent.perform_reward_vigilance)
+            without = dca_node(agent, obs, 0.0)
             counts["dca"] += 1
             counts["changed"] += int(without != node)
             vigilances.append(agent.perform_reward_vigilance)
-        return node
+        return act(obs, info)
 
-    agent._direct_code_access = watched
-    for block in range(trials // 500):
+    agent.act = watched_act
+    blocks = []
+    for index in range(trials // block):
         counts.update(dca=0, changed=0)
         vigilances.clear()
-        history = agent.learn(env, 500, seed=seeds.env_seed if block == 0 else None)
+        history = agent.learn(env, block, seed=seeds.env_seed if index == 0 else None)
         share = counts["changed"] / max(counts["dca"], 1)
         print(
-            f"run {run} trials {500 * block + 1}-{500 * (block + 1)}: "
+            f"run {run} trials {block * index + 1}-{block * (index + 1)}: "
             f"DCA steps {counts['dca']}, changed by rho3 {counts['changed']} ({share:.2%}); "
             f"mean rho3 {np.mean(vigilances):.3f}; success {history.success_rate():.3f}"
         )
+        blocks.append(dict(counts))
+    return blocks
 
 
 COMPARED = ("outcome", "steps", "episode_return", "code_population", "exploitation_rate")
@@ -145,24 +170,33 @@ def first_step_apart(run: int, seed: int = 2015, trials: int = 2000) -> None:
     print(f"run {run}: the same actions for {trials} trials")
 
 
-def bireward_raises(run: int = 1, trials: int = 2000, seed: int = 2015) -> None:
-    """Under PolarizedQ, how often BiReward's upward branch (polarity 0) raises ρ³."""
+def bireward_raises(
+    run: int = 1, trials: int = 2000, seed: int = 2015, kernel: str = "auto"
+) -> dict:
+    """Under PolarizedQ, how often BiReward's upward branch (polarity 0) raises ρ³.
+
+    ρ³ is read before and after each ``observe``, where PolarizedQ adapts it once, so the
+    count holds whichever path runs the step; the polarity is the minefield's own
+    (``info["polarity"]``). Returns the counts; ``kernel`` is the agent's search_kernel.
+    """
     seeds = run_seeds(seed, run)
     env = gym.make("flfalcon/Minefield-v0", layout="per_run")
-    agent = flfalcon.make_agent("fl-falcon-polarizedq", env, seed=seeds.agent_seed)
+    agent = flfalcon.make_agent(
+        "fl-falcon-polarizedq", env, seed=seeds.agent_seed, search_kernel=kernel
+    )
     counts = {"bad": 0, "raised": 0, "good": 0}
-    original = agent._adapt_reward_vigilance
+    observe = agent.observe
 
-    def watched(q, polarity):
+    def watched_observe(obs, action, reward, next_obs, terminated, truncated, info):
         before = agent.reward_vigilance
-        original(q, polarity)
-        if polarity == 0:
+        observe(obs, action, reward, next_obs, terminated, truncated, info)
+        if info["polarity"] == 0:
             counts["bad"] += 1
             counts["raised"] += int(agent.reward_vigilance > before)
         else:
             counts["good"] += 1
 
-    agent._adapt_reward_vigilance = watched
+    agent.observe = watched_observe
     history = agent.learn(env, trials, seed=seeds.env_seed)
     late = history.column("reward_vigilance")[-500:]
     print(
@@ -170,6 +204,7 @@ def bireward_raises(run: int = 1, trials: int = 2000, seed: int = 2015) -> None:
         f"{counts['raised']}; {counts['good']} good steps; rho3 over the last 500 trials "
         f"{late.min():.4f}-{late.max():.4f} (mean {late.mean():.4f})"
     )
+    return counts
 
 
 def learn_vigilance_check(run: int = 1, trials: int = 500, seed: int = 2015) -> None:

@@ -19,20 +19,36 @@ import gymnasium as gym
 import numpy as np
 
 import flfalcon
-from flfalcon.agents.falcon import ACTION, FalconAgent
+from flfalcon.agents.falcon import ACTION, STATE, FalconAgent
 from flfalcon.art import UNCOMMITTED
 from flfalcon.experiments.seeds import run_seeds
 
 
-def audit(system: str, reading: str, trials: int, run: int = 1, seed: int = 2015) -> None:
+def audit(
+    system: str, reading: str, trials: int, run: int = 1, seed: int = 2015, kernel: str = "auto"
+) -> dict:
+    """Train and count; returns the counts it prints. ``kernel`` is the agents' search_kernel.
+
+    The lookups are worked out beside each ``observe`` call, on the network as that step
+    finds it, by the searches the step makes: so they are counted whichever path runs the
+    step (the compiled one by default, or ``search_kernel="numpy"``), and the run itself is
+    left exactly as it would be.
+    """
     seeds = run_seeds(seed, run)
     env = gym.make("flfalcon/Minefield-v0", layout="per_run")
     release_0_1 = {"exploration": "uniform"} if reading == "hybrid" else {}
-    agent = flfalcon.make_agent(system, env, seed=seeds.agent_seed, q_lookup=reading, **release_0_1)
+    agent = flfalcon.make_agent(
+        system, env, seed=seeds.agent_seed, q_lookup=reading, search_kernel=kernel, **release_0_1
+    )
     assert isinstance(agent, FalconAgent)
     net = agent.network
+    c = agent.config
     counts = {"single": 0, "single_other": 0, "batched": 0, "batched_other": 0}
-    single, batched = agent._q_lookup, agent._q_all
+
+    def state_of(obs):
+        """|S| and the state overlap with every node, without touching the agent's caches."""
+        x, state_norm = agent.encoder.encode_with_norm(obs)
+        return state_norm, net.field_overlap(STATE, x)
 
     def other_action(nodes: np.ndarray, actions: np.ndarray) -> int:
         committed = nodes != UNCOMMITTED
@@ -40,19 +56,21 @@ def audit(system: str, reading: str, trials: int, run: int = 1, seed: int = 2015
         holds = rows[actions[committed], nodes[committed]] == 1.0
         return int((~holds).sum())
 
-    def watched_single(overlap, state_norm, action):
-        result = net.search_fields(
-            (overlap, net.component(agent._action_row(action)), net.template_norms(2)),
-            (state_norm, *agent._q_norms),
-            agent._q_lookup_vigilances,
-            np.array([0, 1]),
-        )
+    def single(obs, action):
         counts["single"] += 1
-        counts["single_other"] += other_action(np.array([result.node]), np.array([action]))
-        return single(overlap, state_norm, action)
-
-    def watched_batch(overlap, state_norm):
         if net.n_nodes:
+            state_norm, overlap = state_of(obs)
+            result = net.search_fields(
+                (overlap, net.component(agent._action_row(action)), net.template_norms(2)),
+                (state_norm, *agent._q_norms),
+                agent._q_lookup_vigilances,
+                np.array([0, 1]),
+            )
+            counts["single_other"] += other_action(np.array([result.node]), np.array([action]))
+
+    def batch(obs):
+        if net.n_nodes:
+            state_norm, overlap = state_of(obs)
             nodes, _, _ = net.search_batch(
                 (overlap, net.field_rows(ACTION), net.template_norms(2)),
                 (state_norm, *agent._q_norms),
@@ -63,9 +81,21 @@ def audit(system: str, reading: str, trials: int, run: int = 1, seed: int = 2015
             counts["batched_other"] += other_action(nodes, np.arange(nodes.size))
         else:
             counts["batched"] += agent.n_actions
-        return batched(overlap, state_norm)
 
-    agent._q_lookup, agent._q_all = watched_single, watched_batch
+    observe = agent.observe
+
+    def watched_observe(obs, action, reward, next_obs, terminated, truncated, info):
+        index = int(action) - agent.action_start
+        single(obs, index)  # Q(s, a), step 1
+        if not terminated:
+            batch(next_obs)  # max_a' Q(s', a')
+        if c.q_estimate == "certainty":
+            batch(obs)  # C(s, a)'s softmax over Q(s, ·)
+        observe(obs, action, reward, next_obs, terminated, truncated, info)
+        if agent._adaptive and c.adaptation_signal == "estimated":
+            single(obs, index)  # estQ's read-back, after LEARN
+
+    agent.observe = watched_observe
     agent.learn(env, trials, seed=seeds.env_seed)
     for kind in ("single", "batched"):
         total, other = counts[kind], counts[f"{kind}_other"]
@@ -73,6 +103,7 @@ def audit(system: str, reading: str, trials: int, run: int = 1, seed: int = 2015
             f"{system}, q_lookup={reading!r}, {trials} trials, {kind} lookups: {total}, "
             f"{other} read another action's node ({other / max(total, 1):.1%})"
         )
+    return counts
 
 
 if __name__ == "__main__":

@@ -36,6 +36,14 @@ def _plain(value: Any) -> Any:
     return value
 
 
+def _bound_values(part: Any) -> float | tuple[float, ...]:
+    """One side of ``observation_bounds``: a number (for every component) or a list of them."""
+    part = _plain(part)
+    if isinstance(part, numbers.Real) and not isinstance(part, bool):
+        return float(part)
+    return tuple(float(_plain(v)) for v in part)
+
+
 class ParameterSet:
     """What every agent's parameter dataclass shares: checked when made, named, read back."""
 
@@ -331,7 +339,9 @@ class FalconConfig(ParameterSet):
         if isinstance(self.reward_range, tuple):
             data["reward_range"] = list(self.reward_range)
         if self.observation_bounds is not None:
-            data["observation_bounds"] = [list(b) for b in self.observation_bounds]
+            data["observation_bounds"] = [
+                b if isinstance(b, float) else list(b) for b in self.observation_bounds
+            ]
         return data
 
     @classmethod
@@ -403,12 +413,13 @@ def validate_general_fields(config: FalconConfig) -> None:
     bounds = config.observation_bounds
     if bounds is not None:
         try:
-            low, high = ([float(_plain(v)) for v in part] for part in bounds)
+            low, high = (_bound_values(part) for part in bounds)
         except (TypeError, ValueError):
             raise ValueError(
-                f"observation_bounds must be (low, high), two lists of numbers, got {bounds!r}"
+                "observation_bounds must be (low, high), two numbers (one bound for every "
+                f"component) or two lists of numbers, got {bounds!r}"
             ) from None
-        config.observation_bounds = (tuple(low), tuple(high))
+        config.observation_bounds = (low, high)
     steps = _plain(config.running_bounds_steps)
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
         raise ValueError(f"running_bounds_steps must be a positive integer, got {steps!r}")

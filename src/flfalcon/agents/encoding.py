@@ -48,6 +48,12 @@ __all__ = ["HUGE_BOUND", "ObservationEncoder", "observation_key"]
 HUGE_BOUND = 1e6
 #: Encodings over which running bounds grow before they are frozen [choice].
 RUNNING_BOUNDS_STEPS = 1000
+#: When :meth:`ObservationEncoder.inseparable_states_message` is asked, in learning steps, and
+#: what "clearly cannot separate states" means there [choice]: at least this many continuous
+#: components (an image's pixels), and no more than this many nodes per action.
+SEPARATION_CHECK_STEPS = 1000
+SEPARATION_MIN_COMPONENTS = 64
+SEPARATION_NODES_PER_ACTION = 2
 
 
 def observation_key(obs) -> tuple | None:
@@ -191,11 +197,16 @@ def _add_space(layout: _Layout, space, name: str, one_hot_groups, labels, bounds
         low = np.asarray(space.low, dtype=float).ravel()
         high = np.asarray(space.high, dtype=float).ravel()
         if bounds is not None:
-            user_low, user_high = (np.asarray(b, dtype=float).ravel() for b in bounds)
+            # A number bounds every component: (0, 10) reads as the README writes it.
+            user_low, user_high = (
+                np.full(low.shape, float(b)) if np.ndim(b) == 0 else np.asarray(b, float).ravel()
+                for b in bounds
+            )
             if user_low.shape != low.shape or user_high.shape != low.shape:
                 raise ValueError(
-                    f"observation bounds must give {low.size} lows and {low.size} highs, got "
-                    f"{user_low.size} and {user_high.size}"
+                    f"observation bounds must give {low.size} lows and {low.size} highs (or one "
+                    f"number each, for every component), got {user_low.size} and "
+                    f"{user_high.size}"
                 )
             if not (np.all(np.isfinite(user_low)) and np.all(user_high > user_low)):
                 raise ValueError("observation bounds must be finite, with every high above low")
@@ -268,7 +279,8 @@ class ObservationEncoder:
     one_hot_groups : ``(start, stop)`` ranges of a ``Box`` that are one-hot codes already.
     labels : names of a ``Box``'s components, for rules; otherwise taken from the space.
     bounds : ``(low, high)`` to scale a ``Box`` by instead of its own bounds (required sense for
-        unbounded components; used for all of them when given).
+        unbounded components; used for all of them when given): two numbers, for every
+        component, or on each side a list of one per component.
     running_bounds_steps : encodings over which the running bounds of unbounded components grow.
     compiled : encode a float Box observation with the compiled :func:`scale_box_into` where
         numba is there (the same bits as the numpy path, which is kept as the reference).
@@ -329,6 +341,28 @@ class ObservationEncoder:
     def frozen(self) -> bool:
         """Whether an observation's encoding can no longer change (running bounds are set)."""
         return self.running.size == 0 or self.seen >= self.running_bounds_steps
+
+    def inseparable_states_message(self, n_nodes: int, n_actions: int, steps: int) -> str | None:
+        """A warning when the encoding clearly cannot tell the states apart, else None.
+
+        Clearly: a state of at least :data:`SEPARATION_MIN_COMPONENTS` continuous values that
+        has left the network at most :data:`SEPARATION_NODES_PER_ACTION` nodes per action after
+        ``steps`` learning steps. That is what an image does: a ``Box(0, 255, (7, 7, 3))``
+        scaled by its bounds changes by a few hundredths between two states, which every node
+        matches above any usual state vigilance, so each action keeps one node for all of them.
+        """
+        components = self.continuous.size
+        if components < SEPARATION_MIN_COMPONENTS:
+            return None
+        if n_nodes > SEPARATION_NODES_PER_ACTION * n_actions:
+            return None
+        return (
+            f"after {steps} learning steps the network has {n_nodes} nodes for {n_actions} "
+            f"actions: its {components}-value {self.kind} observation, scaled by its bounds, "
+            "barely changes between states, so the states share nodes and cannot be told "
+            "apart. Observe the task's state instead (a symbolic wrapper, such as "
+            "flfalcon/MiniGridSymbolic-v0 for MiniGrid), or raise state_vigilance"
+        )
 
     def values(self, obs) -> np.ndarray:
         """The observation's flat component values, checked against the space."""

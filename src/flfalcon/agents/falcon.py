@@ -37,7 +37,7 @@ from flfalcon.agents.base import (
     outcome_of,
 )
 from flfalcon.agents.config import FalconConfig
-from flfalcon.agents.encoding import ObservationEncoder, observation_key
+from flfalcon.agents.encoding import SEPARATION_CHECK_STEPS, ObservationEncoder, observation_key
 from flfalcon.agents.rewards import RewardScaler
 from flfalcon.art import UNCOMMITTED, FusionART
 from flfalcon.rules import (
@@ -103,6 +103,10 @@ class FalconAgent(Agent):
     one_hot_groups : observation components that are one-hot codes, left uncomplemented.
     observation_labels : names of the observation components, for :meth:`rules`.
     """
+
+    # Learning steps this agent object has taken, for the one check of the state encoding
+    # (_warn_if_states_inseparable); a class default, so agents made any way start at 0.
+    _steps_observed = 0
 
     def __init__(
         self,
@@ -179,6 +183,7 @@ class FalconAgent(Agent):
         self._compiled = falcon_step.AVAILABLE and self.network.kernel == "numba"
         self.rewards = RewardScaler(c.reward_range, c.discount)
         if self._compiled:
+            falcon_step.announce_first_compile()  # once, and only when numba must compile
             self._step_floats, self._step_ints = falcon_step.parameter_vectors(c, self.network)
             self._network_parameters = self.network.kernel_parameters()
             # Observation key -> the state's entry (see _buffered_state: its overlap buffer
@@ -605,6 +610,9 @@ class FalconAgent(Agent):
             )
         if c.epsilon_schedule == "steps":
             self._epsilon = max(self._epsilon - c.epsilon_decay, c.min_epsilon)
+        self._steps_observed += 1
+        if self._steps_observed == SEPARATION_CHECK_STEPS:
+            self._warn_if_states_inseparable()
         if polarity == _FROM_ADVANTAGE:
             polarity = self._advantage_polarity(obs, next_obs, scaled, terminal, terminated, info)
         pair_key = self._load_qpolar_pair(obs, action)
@@ -734,6 +742,14 @@ class FalconAgent(Agent):
     def _store_qpolar_pair(self, key) -> None:
         if key is not None:
             self._qpolar_table[key] = (self._good_q, self._bad_q)
+
+    def _warn_if_states_inseparable(self) -> None:
+        """Warn, once per agent, when the encoding clearly cannot tell states apart."""
+        message = self.encoder.inseparable_states_message(
+            self.network.n_nodes, self.n_actions, self._steps_observed
+        )
+        if message is not None:
+            warnings.warn(message, RuntimeWarning, stacklevel=3)
 
     def _observe_compiled(
         self, obs, action, reward, scaled, terminal, next_obs, terminated, truncated, info,

@@ -31,6 +31,9 @@ too.
 
 from __future__ import annotations
 
+import os
+import sys
+
 import numpy as np
 
 from flfalcon.art import kernels
@@ -755,3 +758,39 @@ if AVAILABLE:
     observe_step, act_step, q_values_step, state_overlap_into = _build(_digest())
 else:  # pragma: no cover
     observe_step = act_step = q_values_step = state_overlap_into = None
+
+
+#: What the first compiled agent of a process says when numba has no cached step to load.
+FIRST_COMPILE_NOTICE = (
+    "flfalcon: compiling the FALCON step with numba for this installation, about half a minute "
+    "(longer on a busy machine) before the first step; later runs load it from numba's cache\n"
+)
+_compile_announced = False
+
+
+def step_cache_is_cold() -> bool:
+    """Whether numba has no cached observe step on disk, so the first call will compile it.
+
+    Read from the cache's index file, which numba writes beside the module. An index from an
+    older build of the step also counts as warm: numba then recompiles without a notice.
+    """
+    try:
+        index = observe_step._cache._cache_file._index_path  # numba's FunctionCache
+    except AttributeError:  # no on-disk cache (read-only install), or numba's layout changed
+        return not observe_step.overloads
+    return not observe_step.overloads and not os.path.exists(index)
+
+
+def announce_first_compile(stream=None) -> bool:
+    """Say once per process, on stderr, that the first step compiles, when the cache is cold.
+
+    Returns whether it said so. A progress bar would otherwise stand still without a word.
+    """
+    global _compile_announced
+    if _compile_announced or not AVAILABLE or not step_cache_is_cold():
+        return False
+    _compile_announced = True
+    stream = sys.stderr if stream is None else stream
+    stream.write(FIRST_COMPILE_NOTICE)
+    stream.flush()
+    return True
