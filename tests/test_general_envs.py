@@ -561,9 +561,11 @@ def test_symbolic_minigrid_refuses_layouts_it_cannot_represent():
 
 
 def test_td_falcon_learns_doorkey_through_the_symbolic_observation():
-    # Measured, mean return over trials 101-150 of 150: td-falcon 0.864 (seed 0), uniformly
-    # random actions 0.03 (300 episodes). Under the cell-and-heading observation DoorKey was
-    # unlearnable (0.00). The threshold, random + 0.5, sits 0.3 below the measured return.
+    # Measured, mean return over trials 101-150 of 150: td-falcon 0.864, 0.268 and 0.652 on
+    # seeds 0, 1 and 2; uniformly random actions 0.03 (300 episodes). Observed by cell and
+    # heading alone, DoorKey was not learnable (0.00). The threshold, random + 0.2, lies under
+    # the slowest seed's return, so a change that only reshuffles the run passes and one that
+    # loses the key or the door from the state fails.
     pytest.importorskip("minigrid")
 
     def late_return(name, seed):
@@ -573,7 +575,7 @@ def test_td_falcon_learns_doorkey_through_the_symbolic_observation():
 
     falcon = late_return("td-falcon", 0)
     random = late_return("monte-carlo", 0)
-    assert falcon > random + 0.5, (falcon, random)
+    assert falcon > random + 0.2, (falcon, random)
 
 
 def test_an_image_that_collapses_into_a_node_per_action_is_warned_about():
