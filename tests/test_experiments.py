@@ -585,3 +585,80 @@ def test_experiment_files_name_summaries_of_their_own_environment():
             assert f"Environment `{env_id}`" in report, (path.name, summary, env_id)
             named += 1
     assert named >= 1
+
+
+CUSTOM_ENV_MODULE = '''
+import gymnasium as gym
+
+
+class OneStep(gym.Env):
+    """One state, two actions; action 1 pays 1 and ends the trial, action 0 pays 0."""
+
+    observation_space = gym.spaces.Discrete(1)
+    action_space = gym.spaces.Discrete(2)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return 0, {}
+
+    def step(self, action):
+        return 0, float(action == 1), True, False, {}
+
+
+if "DefectsOneStep-v0" not in gym.registry:  # imported again by a later test
+    gym.register(id="DefectsOneStep-v0", entry_point=OneStep)
+'''
+
+CUSTOM_ENV_EXPERIMENT = """
+name = "custom"
+[environment]
+id = "{id}"
+[protocol]
+runs = 2
+trials = 3
+window = 2
+[systems.td-falcon]
+preset = "td-falcon"
+[summary]
+checkpoints = []
+thresholds = []
+"""
+
+
+def test_an_experiment_runs_an_env_from_a_module_beside_its_file(tmp_path, monkeypatch):
+    monkeypatch.setattr(sys, "path", list(sys.path))  # the folder is put on it
+    monkeypatch.delitem(sys.modules, "defects_envs", raising=False)
+    (tmp_path / "defects_envs.py").write_text(CUSTOM_ENV_MODULE, encoding="utf-8")
+    path = tmp_path / "custom.toml"
+    path.write_text(CUSTOM_ENV_EXPERIMENT.format(id="defects_envs:DefectsOneStep-v0"), "utf-8")
+    experiment = load_experiment(path)
+    assert experiment.env_id == "defects_envs:DefectsOneStep-v0"
+    assert str(tmp_path) in sys.path
+    # Two spawned workers import the module from the same folder.
+    report = run_experiment(
+        experiment, tmp_path / "out", workers=2, progress=False, log=lambda m: None
+    )
+    assert report is not None
+    for run in (1, 2):
+        columns = read_run(run_path(tmp_path / "out", "td-falcon", run))
+        assert columns["trial"].tolist() == [1, 2, 3]
+
+
+@pytest.mark.parametrize(
+    ("env_id", "message"),
+    [
+        ("defects_no_such_module:Foo-v0", "cannot import module 'defects_no_such_module'"),
+        ("defects_envs:NotRegistered-v0", "registers no environment 'NotRegistered-v0'"),
+    ],
+)
+def test_an_env_module_that_cannot_serve_is_named_when_the_file_is_read(
+    tmp_path, monkeypatch, env_id, message
+):
+    monkeypatch.setattr(sys, "path", list(sys.path))
+    monkeypatch.delitem(sys.modules, "defects_envs", raising=False)
+    (tmp_path / "defects_envs.py").write_text(CUSTOM_ENV_MODULE, encoding="utf-8")
+    path = tmp_path / "custom.toml"
+    path.write_text(CUSTOM_ENV_EXPERIMENT.format(id=env_id), encoding="utf-8")
+    with pytest.raises(ConfigError, match=re.escape(message)) as caught:
+        load_experiment(path)
+    assert str(path) in str(caught.value)  # the error names the file

@@ -8,7 +8,7 @@ user's own. The schema, with the shipped defaults::
     description = "..."
 
     [environment]
-    id = "flfalcon/Minefield-v0"
+    id = "flfalcon/Minefield-v0"            # or "my_envs:MyEnv-v0", an env of your own (below)
     kwargs = { layout = "per_run" }         # keyword arguments of gymnasium.make
 
     [protocol]
@@ -50,6 +50,13 @@ user's own. The schema, with the shipped defaults::
                                             # their own (flfalcon.experiments.greedy)
 
 Unknown keys are refused, so a typo never silently falls back to a default.
+
+An environment of your own: write a module that registers it with ``gymnasium.register``
+(``my_envs.py``, beside the experiment file or anywhere on the Python path), and name it in the
+id as gymnasium does, ``id = "my_envs:MyEnv-v0"``. :func:`load_experiment` puts the experiment
+file's folder on ``sys.path`` (the local backend's workers inherit it; Ray's workers need the
+module on their own path) and imports the module, so a module that cannot be imported, or that
+registers no such id, is reported when the file is read, not in the middle of a run.
 """
 
 from __future__ import annotations
@@ -655,9 +662,53 @@ def load_experiment(path: str | Path) -> Experiment:
     except OSError as e:
         raise ConfigError(f"{path}: cannot read: {e.strerror}") from None
     try:
-        return parse_experiment(data, default_name=path.stem)
+        experiment = parse_experiment(data, default_name=path.stem)
+        import_environment_module(experiment.env_id, path.resolve().parent)
     except ConfigError as e:
         raise ConfigError(f"{path}: {e}") from None
+    return experiment
+
+
+def import_environment_module(env_id: str, folder: Path | None = None) -> None:
+    """For an id ``"module:Env-v0"``, import the module that registers the environment.
+
+    ``folder`` (the experiment file's) is put first on ``sys.path`` unless it is there already,
+    so that a module beside the file is found, by this process and by the workers it spawns.
+    Only experiment files, which the user writes, come here: a manifest's or a model file's
+    id is never imported. Raises :class:`ConfigError` when the module cannot be imported or
+    does not register the id.
+    """
+    module, _, name = env_id.rpartition(":")
+    if not module:
+        return
+    import importlib
+
+    import gymnasium as gym
+
+    if folder is not None and str(folder) not in sys.path:
+        sys.path.insert(0, str(folder))
+    where = (
+        f"the experiment file's folder ({folder}) and the Python path"
+        if folder
+        else ("the Python path")
+    )
+    try:
+        importlib.import_module(module)
+    except ImportError as error:
+        raise ConfigError(
+            f"environment.id {env_id!r}: cannot import module {module!r} "
+            f"({type(error).__name__}: {error}); it is looked for in {where}"
+        ) from None
+    except Exception as error:  # the user's module itself failed
+        raise ConfigError(
+            f"environment.id {env_id!r}: importing module {module!r} raised "
+            f"{type(error).__name__}: {error}"
+        ) from None
+    if name not in gym.registry:
+        raise ConfigError(
+            f"environment.id {env_id!r}: module {module!r} registers no environment {name!r} "
+            "(call gymnasium.register(id=..., entry_point=...) in it)"
+        )
 
 
 def available_experiments() -> tuple[str, ...]:
