@@ -579,7 +579,10 @@ def test_experiment_files_name_summaries_of_their_own_environment():
     named = 0
     for path in files:
         text = path.read_text(encoding="utf-8")
-        env_id = tomllib.loads(text)["environment"]["id"]
+        data = tomllib.loads(text)
+        if "environment" not in data:  # tuned settings and search spaces: no experiment
+            continue
+        env_id = data["environment"]["id"]
         for summary in re.findall(r"docs/figures/[\w/-]+_summary\.csv", text):
             report = (root / summary).with_suffix(".md").read_text(encoding="utf-8")
             assert f"Environment `{env_id}`" in report, (path.name, summary, env_id)
