@@ -6,6 +6,7 @@ minute on two cores; the Ray test starts a 2-CPU local instance and shuts it dow
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import os
 import re
@@ -665,3 +666,29 @@ def test_an_env_module_that_cannot_serve_is_named_when_the_file_is_read(
     with pytest.raises(ConfigError, match=re.escape(message)) as caught:
         load_experiment(path)
     assert str(path) in str(caught.value)  # the error names the file
+
+
+def test_compare_summaries_rounds_a_results_directory_as_summary_md(reference, capsys):
+    # From a results directory the after values are the unrounded means, rounded once, as
+    # summary.md rounds them (a summary.csv holds 6 significant digits: 0.9495 read 95.0 there
+    # where summary.md printed 94.9).
+    from flfalcon.experiments.runner import experiment_of
+
+    path = Path(__file__).resolve().parents[1] / "docs" / "experiments" / "compare_summaries.py"
+    spec = importlib.util.spec_from_file_location("compare_summaries", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    module.main(str(reference / "summary.csv"), str(reference))
+    lines = capsys.readouterr().out.splitlines()
+    experiment = experiment_of(reference)
+    rows = summarize(experiment, load_runs(reference, experiment))
+    header = [c.strip() for c in lines[0].strip("|").split("|")]
+    checked = 0
+    for r in rows:
+        if r.metric == "success_rate":
+            line = next(x for x in lines if x.startswith(f"| {r.name} |"))
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            after = cells[header.index(f"success {r.at}")].split(" → ")[1]
+            assert after == f"{100 * r.stat.mean:.1f}", (r.name, r.at, line)
+            checked += 1
+    assert checked == 6  # 2 systems x 3 checkpoints
