@@ -47,9 +47,7 @@ def vigilance_boxes(path: Path) -> None:
         for w in net.templates():
             low, high = w[:2], 1 - w[2:]
             ax.add_patch(
-                Rectangle(
-                    low, *(high - low), fill=False, linewidth=1.2, edgecolor="C0", zorder=2
-                )
+                Rectangle(low, *(high - low), fill=False, linewidth=1.2, edgecolor="C0", zorder=2)
             )
         ax.set_xlim(0, 1)
         ax.set_ylim(0, 1)
@@ -100,7 +98,9 @@ def confidence_pruning(path: Path) -> None:
     ax.set_ylabel("Confidence c")
     ax.set_ylim(0.4, 1.0)
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
-    ax.set_title("Confidence: reinforced on good steps, decayed every trial; × = pruned", fontsize=10)
+    ax.set_title(
+        "Confidence: reinforced on good steps, decayed every trial; × = pruned", fontsize=10
+    )
     fig.tight_layout()
     fig.savefig(path)
 

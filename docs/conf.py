@@ -119,9 +119,13 @@ def _markdown_sections(lines: list[str]) -> list[str]:
         if stripped.startswith("## "):
             out += ["", f".. rubric:: {stripped[3:]}", ""]
             continue
-        if stripped.startswith("- ") and out and out[-1].strip() and not out[-1].lstrip().startswith(
-            "- "
-        ) and not out[-1].startswith(" "):
+        if (
+            stripped.startswith("- ")
+            and out
+            and out[-1].strip()
+            and not out[-1].lstrip().startswith("- ")
+            and not out[-1].startswith(" ")
+        ):
             out.append("")
         out.append(_escape_bars(line))
     return out

@@ -30,3 +30,11 @@ def test_readme_python_example_runs(block, tmp_path, monkeypatch, capsys):
 def test_ci_runs_the_readme_test_command():
     ci = (README.parent / ".ci" / "run").read_text(encoding="utf-8")
     assert 'pip install ".[test]" && pytest' in ci
+
+
+def test_readme_is_a_landing_page():
+    text = README.read_text(encoding="utf-8")
+    assert len(text.splitlines()) <= 120, "the README is a landing page of at most 120 lines"
+    assert "![" in text  # one figure
+    for page in ("docs/getting-started.md", "docs/which-preset.md", "docs/reproduction.md"):
+        assert f"]({page})" in text, f"the README links {page}"

@@ -1,4 +1,4 @@
-"""Each generic default of issue 13 against its alternative, on four classic environments.
+"""Each generic default (off the paper's domains) against its alternative, on four classic envs.
 
     python docs/experiments/classic_ablations.py > docs/figures/classic_ablations.md
     python docs/experiments/classic_ablations.py Taxi-v4 --skip fl-falcon-polarizedq  # a part
@@ -42,7 +42,7 @@ VARIANTS = [
     (TD, "discount 0.99", {"discount": 0.99}),
     (TD, "α 0.1 (Table I)", {"td_learning_rate": 0.1}),
     (TD, "ε 0.0005 per trial (Table I)", {"epsilon_schedule": "trials", "epsilon_decay": 0.0005}),
-    (TD, "terminal value: outcome 1/0 (SPEC §2)", {"terminal_values": "outcome"}),
+    (TD, "terminal value: outcome 1/0 (the 2008 simulator)", {"terminal_values": "outcome"}),
     (TD, "td_update bounded (eq. 2)", {"td_update": "bounded"}),
     (TD, "reward field learned by eq. (1)", {"reward_field_update": "template"}),
     (TD, "initial Q 0.5 (Table I)", {"initial_q_rule": "fixed", "initial_q": 0.5}),
@@ -52,7 +52,7 @@ VARIANTS = [
     (TD, "state vigilance 0.85", {"state_vigilance": 0.85}),
     (TD, "state vigilance 0.99", {"state_vigilance": 0.99}),
     (FL, "generic defaults", {}),
-    (FL, "polarity: reward rise (SPEC §2)", {"polarity_rule": "reward_increase"}),
+    (FL, "polarity: reward rise (our choice)", {"polarity_rule": "reward_increase"}),
     (FL, "no QPolar (q_estimate bounded)", {"q_estimate": "bounded"}),
     ("q-learning", "its generic defaults", {}),
     ("monte-carlo", "random", {}),

@@ -15,7 +15,7 @@ reaches Gymnasium's ``reward_threshold`` (``first_trial_reaching_return``), and 
 seconds per run (``runs.jsonl``). It also writes ``FIG_DIR/<env>.png``: the moving mean return
 against trials and against environment steps, ±1 standard deviation over runs.
 
-    python docs/experiments/classic_deep_rl_report.py /work/sb3c /work/classic-results/classic \
+    python docs/experiments/classic_deep_rl_report.py results/sb3c results/classic \
         docs/figures/deep-rl/classic
 """
 

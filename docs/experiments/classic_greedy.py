@@ -7,7 +7,7 @@ SUITE_DIR is the output of ``flfalcon reproduce classic`` (e.g. ``results/classi
 (default 0: all of the experiment's) limits the runs to the first RUNS; ENVIRONMENT names
 (``taxi``, ``cliffwalking``; default both) pick the environments.
 
-Issue 13's floor: on Taxi-v4 and CliffWalking-v1 the greedy policy of ``fl-falcon-polarizedq``
+The floor: on Taxi-v4 and CliffWalking-v1 the greedy policy of ``fl-falcon-polarizedq``
 (``predict``, on fresh episodes) reaches the optimal return within the suite's budget. Each run
 here is the suite's run: the same experiment file, the same run seeds
 (``flfalcon.experiments.seeds.run_seeds``) and the same ``make_agent`` / ``learn`` calls as the

@@ -1,4 +1,4 @@
-"""Why FL-FALCON-PolarizedQ's greedy policy does not find CliffWalking's optimum (issue 13).
+"""Why FL-FALCON-PolarizedQ's greedy policy does not find CliffWalking's optimum.
 
     python docs/experiments/diagnose_polarizedq_classic.py \
         > docs/figures/classic_polarizedq_diagnosis.md

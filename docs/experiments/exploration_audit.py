@@ -1,4 +1,4 @@
-"""What knowledge-based exploration leaves out (issue 15's exploration reading).
+"""What knowledge-based exploration leaves out (the exploration reading).
 
 Trains a system as run 1 of ``flfalcon reproduce minefield`` does (same seeds) and, at every
 exploration step, counts the valid actions and those knowledge-based exploration keeps (Q(s, a)

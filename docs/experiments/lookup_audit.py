@@ -1,4 +1,4 @@
-"""How often does a Q(s, a) lookup read a node of another action? (issue 15, part 1)
+"""How often does a Q(s, a) lookup read a node of another action? (the Q(s, a) lookup reading)
 
 Trains a system as run 1 of ``flfalcon reproduce minefield`` does (same seeds) with the chosen
 ``q_lookup`` reading, and checks every Q(s, a) lookup: the Q(s, a) of observe's step 1, every

@@ -1,8 +1,8 @@
 """How often the uniformly random valid policy completes a Pursuit-Evasion mission.
 
-This is how the mission length is set (SPEC §6; issue 16, constraint 2): on the random policy
-alone, never on a learner. Run k of R first resets the env with ``seed=k``, and draws each
-action uniformly among the valid ones (``info["action_mask"]``) with the generator
+This is how the mission length is set (our choice, in the environment's docstring): on the
+random policy alone, never on a learner. Run k of R first resets the env with ``seed=k``, and
+draws each action uniformly among the valid ones (``info["action_mask"]``) with the generator
 ``default_rng(1000 + k)``; it runs M missions. The script prints, for each mission length, the
 share of missions that end in each outcome and the mean steps a mission.
 

@@ -100,7 +100,7 @@ def _scale_box_into(values, low, high, span, order, n_continuous, state) -> floa
 
 
 # Encoding a new observation was about six numpy calls, 5 µs for Pursuit-Evasion's 34 values,
-# met on most of its steps (docs/performance.md).
+# met on most of its steps (docs/benchmarks.md).
 scale_box_into = kernels.compile_kernel(_scale_box_into) if kernels.AVAILABLE else None
 _NATIVE_FLOATS = (np.dtype(np.float32), np.dtype(np.float64))  # what numba reads as they are
 

@@ -57,6 +57,7 @@ from flfalcon.rules import (
     qpolar_step,
     td_error_polarity,
     temporal_difference_error,
+    unscaled_value,
 )
 from flfalcon.rules.bounded_q import assigned_terminal_q
 
@@ -74,21 +75,43 @@ _NO_RECENT_STATE = (object(), None, None)
 
 @dataclass(frozen=True)
 class Rule:
-    """One committed node read as an IF-THEN rule."""
+    """One committed node read as an IF-THEN rule.
+
+    Attributes
+    ----------
+    conditions : ``(name, low, high)`` per observation component the rule depends on, in the
+        space's units. Names come from the environment's ``observation_labels`` when it has
+        them, else from the space (``obs[0]``, ``x[3]``). A component of a one-hot group named
+        ``"group=value"`` (the minefield's ``"bearing=left"``) reads as ``group = value``.
+    action : the environment's action the rule recommends.
+    q_value : the node's Q, in [0, 1], as bounded Q-learning keeps it.
+    confidence : the node's confidence c, in [0, 1].
+    q_return : the same Q as a discounted return in the environment's reward units: Q itself
+        where rewards are used as they are (the paper's domains, rewards in [0, 1]), the
+        reward map undone elsewhere (:func:`flfalcon.rules.unscaled_value`).
+    """
 
     conditions: tuple[tuple[str, float, float], ...]  # (observation component, low, high)
     action: int
     q_value: float
     confidence: float
+    q_return: float | None = None
 
     def __str__(self) -> str:
         parts = []
         for name, low, high in self.conditions:
-            parts.append(
-                f"{name} = {low:.3g}" if low == high else f"{name} in [{low:.3g}, {high:.3g}]"
-            )
+            group, is_value, value = name.partition("=")
+            if is_value and low == high == 1.0:
+                parts.append(f"{group} = {value}")  # a one-hot group's component, set
+            elif low == high:
+                parts.append(f"{name} = {low:.3g}")
+            else:
+                parts.append(f"{name} in [{low:.3g}, {high:.3g}]")
         condition = " AND ".join(parts) if parts else "anything"
-        return f"IF {condition} THEN action {self.action} (Q = {self.q_value:.3f})"
+        value = f"Q = {self.q_value:.3f}"
+        if self.q_return is not None:
+            value += f", return {self.q_return:.3g}"
+        return f"IF {condition} THEN action {self.action} ({value})"
 
 
 class FalconAgent(Agent):
@@ -891,22 +914,26 @@ class FalconAgent(Agent):
     # ------------------------------------------------------------------ reading the network
 
     def rules(self) -> list[Rule]:
-        """The committed nodes as IF-THEN rules: state intervals -> action, with its Q value.
+        """The committed nodes as IF-THEN rules: state intervals -> action, with its Q value
+        in [0, 1] and as a return in the environment's units (:class:`Rule`).
 
         A continuous component whose interval covers its whole range, and a one-hot group the
         node has generalised over (all zeros), are left out: the rule does not depend on them.
         """
         net = self.network
         templates = net.templates()
+        mapping, discount = self.rewards.mapping, self.config.discount
         rules = []
         for j in range(net.n_nodes):
             conditions = self.encoder.conditions(templates[j, : self.encoder.size])
+            q = float(templates[j, self._reward_row])
             rules.append(
                 Rule(
                     conditions=tuple(conditions),
                     action=self._best_action_of(j, deterministic=True),
-                    q_value=float(templates[j, self._reward_row]),
+                    q_value=q,
                     confidence=float(net.confidence[j]),
+                    q_return=q if mapping is None else unscaled_value(q, mapping, discount),
                 )
             )
         return rules

@@ -329,7 +329,7 @@ def _build(digest):
         The agent's ``_q_all`` reads Q(s, ·) so, and observe_step Q(s', ·). The body is here,
         not in a jitable of its own that this calls: numba optimizes every compiled library
         again with all it links in, so each level of calls around the search adds a second or
-        so to the first compile (see docs/performance.md).
+        so to the first compile (see docs/benchmarks.md).
         """
         _ = digest
         n_actions = ip[I_N_ACTIONS]

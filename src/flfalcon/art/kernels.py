@@ -76,7 +76,7 @@ def compile_kernel(function):
     # divides by zero (every divisor is α + |w| with α > 0, a norm tested > 0, or a constant),
     # so results are unchanged, bit for bit; without the per-element check the search's
     # division loops vectorize (a fifth off a search replayed from a pursuit run; see
-    # docs/performance.md).
+    # docs/benchmarks.md).
     options = {"nogil": True, "error_model": "numpy"}
     try:
         return njit(cache=True, **options)(function)
@@ -87,7 +87,7 @@ def compile_kernel(function):
 # The kernels allocate through these few functions. numba compiles its own implementation of
 # np.empty (and of np.zeros, np.full, np.ones, np.array) afresh for nearly every compiled
 # function that calls it, about a tenth of a second each at the first compile; through them it
-# compiles one per kind of array, once (docs/performance.md, the cold start).
+# compiles one per kind of array, once (docs/benchmarks.md).
 
 
 @jitable

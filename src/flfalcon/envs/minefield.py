@@ -34,11 +34,13 @@ from flfalcon.envs.rendering import (
 
 __all__ = [
     "ACTION_TURNS",
+    "BEARING_NAMES",
     "BEARING_SLICE",
     "LAYOUTS",
     "N_ACTIONS",
     "N_BEARINGS",
     "N_SONARS",
+    "OBSERVATION_LABELS",
     "OBSERVATION_SIZE",
     "SONAR_SLICE",
     "MinefieldEnv",
@@ -55,6 +57,16 @@ OBSERVATION_SIZE = N_SONARS + N_BEARINGS
 SONAR_SLICE = slice(0, N_SONARS)
 BEARING_SLICE = slice(N_SONARS, OBSERVATION_SIZE)
 LAYOUTS = ("per_run", "per_trial")
+#: The relative target bearings in the order of ``obs[5:13]``.
+BEARING_NAMES: tuple[str, ...] = (
+    "front", "front_right", "right", "back_right", "back", "back_left", "left", "front_left"
+)  # fmt: skip
+#: A name for every observation component, read by anything that explains an observation
+#: (an agent's rules): ``sonar_<direction>`` for the readings, and ``bearing=<value>`` for each
+#: component of the one-hot bearing, so that a set component reads as ``bearing = left``.
+OBSERVATION_LABELS: tuple[str, ...] = (
+    "sonar_left", "sonar_front_left", "sonar_front", "sonar_front_right", "sonar_right",
+) + tuple(f"bearing={name}" for name in BEARING_NAMES)  # fmt: skip
 
 _OPTION_KEYS = frozenset({"mines", "target", "start", "heading"})
 
@@ -116,7 +128,10 @@ class MinefieldEnv(gym.Env):
       4 back, 5 back-left, 6 left, 7 front-left (the paper's order). On the target itself
       (only in a terminal observation) the index is 0 [choice].
 
-    The complement coding of the sonar readings belongs to the agent, not here.
+    The complement coding of the sonar readings belongs to the agent, not here. The class
+    attribute ``observation_labels`` names every component (``sonar_left`` ...
+    ``sonar_right``, then ``bearing=front`` ... ``bearing=front_left``), so that whatever
+    explains an observation can use the environment's own words.
 
     ## Starting State
     With ``layout="per_run"`` the mines and the target are drawn once and kept for every
@@ -216,6 +231,9 @@ class MinefieldEnv(gym.Env):
     #: Observation components that form a one-hot code (the bearing), as (start, stop) pairs.
     #: A describing attribute only: encoders may complement-code the rest, not these.
     one_hot_groups = ((BEARING_SLICE.start, BEARING_SLICE.stop),)
+    #: Names of the observation components (``OBSERVATION_LABELS``), a describing attribute
+    #: like ``one_hot_groups``: an agent's rules read ``sonar_front = 0.5``, ``bearing = left``.
+    observation_labels = OBSERVATION_LABELS
 
     def __init__(
         self,

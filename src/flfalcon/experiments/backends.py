@@ -147,7 +147,7 @@ def _driven_env(env):
 
     ``OrderEnforcing`` and ``PassiveEnvChecker`` change nothing the agent sees, and the loop
     calls ``reset`` before ``step`` and passes valid actions; skipping them saves 1.4 µs of a
-    Pursuit-Evasion step (docs/performance.md). Any other wrapper (a time limit, an observation
+    Pursuit-Evasion step (docs/benchmarks.md). Any other wrapper (a time limit, an observation
     wrapper) may change what the agent sees, and an env from elsewhere keeps its checker.
     """
     import gymnasium as gym

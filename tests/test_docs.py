@@ -1,0 +1,190 @@
+"""The documentation speaks of the project: it names only files in the repository, numbers no
+work stages and cites no tracker numbers; its guide's code runs; the site builds."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / "docs"
+#: What a reader sees: the landing page, the changelog and every text file of docs/.
+TEXT_SUFFIXES = {".md", ".py", ".toml", ".txt", ".cff"}
+SKIPPED_DIRS = {"_build", "_generated", "generated", "results", "__pycache__", ".jupyter_cache"}
+
+
+def doc_files() -> list[Path]:
+    files = [ROOT / "README.md", ROOT / "CHANGELOG.md", ROOT / "CITATION.cff"]
+    for path in sorted(DOCS.rglob("*")):
+        if path.suffix in TEXT_SUFFIXES and not SKIPPED_DIRS & set(path.relative_to(DOCS).parts):
+            files.append(path)
+    return [f for f in files if f.exists()]
+
+
+def _name(path: Path) -> str:
+    return str(path.relative_to(ROOT))
+
+
+# Work-log words: a numbered work stage, a tracker number, the internal design notes that are
+# not in the repository, and paths of the machine the project was written on.
+FORBIDDEN = {
+    "a numbered work stage": re.compile(r"\bsessions?\s+\d+", re.I),
+    "a tracker number": re.compile(r"\b(issues?|tickets?)\s*#?\s*\d+", re.I),
+    "the internal design notes (not in the repository)": re.compile(r"\bSPEC\b"),
+    "a path outside the repository": re.compile(r"\.\./shared|/work/|/tmp/|/home/\w"),
+}
+
+
+def forbidden_hits(text: str) -> list[str]:
+    hits = []
+    for number, line in enumerate(text.splitlines(), 1):
+        for what, pattern in FORBIDDEN.items():
+            match = pattern.search(line)
+            if match:
+                hits.append(f"line {number}: {what}: {match.group(0)!r}")
+    return hits
+
+
+@pytest.mark.parametrize("path", doc_files(), ids=_name)
+def test_docs_name_no_work_stage_tracker_number_or_outside_file(path):
+    hits = forbidden_hits(path.read_text(encoding="utf-8"))
+    assert not hits, f"{_name(path)}:\n" + "\n".join(hits)
+
+
+@pytest.mark.parametrize(
+    "line",
+    [
+        "as measured in session 8",
+        "Session 7's table",
+        "the fix of issue 17",
+        "see issue #31",
+        "SPEC §2 says",
+        "follows SPEC.md",
+        "read ../shared/paper.txt",
+        "/work/main/docs",
+    ],
+)
+def test_the_forbidden_word_check_catches_each_kind(line):
+    assert forbidden_hits(line)
+
+
+@pytest.mark.parametrize(
+    "line",
+    ["an issue with the model file", "the spec of the env (env_spec)", "a session of 20 runs"],
+)
+def test_the_forbidden_word_check_lets_ordinary_words_through(line):
+    assert not forbidden_hits(line)
+
+
+# Relative Markdown links and repository paths in backticks must name files that exist inside
+# the repository.
+LINK = re.compile(r"\]\(([^)\s]+)\)")
+REPO_PATH = re.compile(r"`((?:docs|src|tests|benchmarks|\.ci)/[\w./-]+)`")
+
+
+def named_files(path: Path, text: str | None = None) -> list[tuple[str, Path]]:
+    text = path.read_text(encoding="utf-8") if text is None else text
+    named = []
+    for target in LINK.findall(text):
+        if re.match(r"[a-z]+:", target) or target.startswith("#"):
+            continue  # a web address, or an anchor on the same page
+        file_part = target.split("#", 1)[0]
+        if file_part:
+            named.append((target, (path.parent / file_part).resolve()))
+    for target in REPO_PATH.findall(text):
+        named.append((target, (ROOT / target.rstrip(".")).resolve()))
+    return named
+
+
+@pytest.mark.parametrize("path", [p for p in doc_files() if p.suffix == ".md"], ids=_name)
+def test_every_file_a_page_names_is_in_the_repository(path):
+    missing = [
+        target
+        for target, resolved in named_files(path)
+        if not resolved.is_relative_to(ROOT) or not resolved.exists()
+    ]
+    assert not missing, f"{_name(path)} names files that are not in the repository: {missing}"
+
+
+def test_the_file_check_catches_a_missing_and_an_outside_file():
+    text = "[a](no-such-page.md) [b](../../shared/SPEC.md) `docs/no_such_script.py` [c](#here)"
+    named = named_files(DOCS / "index.md", text)
+    assert len(named) == 3
+    assert all(not r.is_relative_to(ROOT) or not r.exists() for _, r in named)
+
+
+# The user guide's Python runs: its pages are executed notebooks (MyST-NB), so a bare
+# ```python fence, which nothing would run, is not allowed there.
+GUIDE_PAGES = sorted((DOCS / "guide").glob("*.md")) + sorted((DOCS / "tutorials").glob("*.md"))
+
+
+@pytest.mark.parametrize("path", GUIDE_PAGES, ids=_name)
+def test_guide_and_tutorial_python_is_executed(path):
+    text = path.read_text(encoding="utf-8")
+    bare = re.findall(r"^```(?:python|py)\s*$", text, re.M)
+    assert not bare, f"{_name(path)} has {len(bare)} ```python block(s) the build does not run"
+    if "```{code-cell}" in text:
+        assert text.startswith("---") and "kernelspec" in text.split("---")[1], (
+            f"{_name(path)} has code cells but no notebook header, so they would not run"
+        )
+
+
+# Every `flfalcon ...` command the pages show parses: a renamed or removed option fails here.
+COMMAND = re.compile(r"^\s*(?:\$ )?flfalcon ([a-z].*?)\s*(?:#.*)?$", re.M)
+
+
+def shown_commands() -> list[tuple[str, str]]:
+    commands = []
+    for path in doc_files():
+        if path.suffix != ".md":
+            continue
+        text = path.read_text(encoding="utf-8")
+        for block in re.findall(r"```(?:sh|bash|console|shell)\n(.*?)```", text, re.S):
+            for match in COMMAND.finditer(block):
+                commands.append((_name(path), match.group(1)))
+    return commands
+
+
+@pytest.mark.parametrize(("page", "command"), shown_commands())
+def test_shown_commands_parse(page, command):
+    import shlex
+
+    from flfalcon.cli import build_parser
+
+    args = shlex.split(command)
+    if any(a in ("|", ">", "&&") for a in args):
+        args = args[: min(args.index(a) for a in ("|", ">", "&&") if a in args)]
+    try:
+        build_parser().parse_args(args)
+    except SystemExit as exit:
+        pytest.fail(f"{page}: `flfalcon {command}` does not parse (exit {exit.code})")
+
+
+@pytest.mark.skipif(shutil.which("sphinx-build") is None, reason="needs the [docs] extra")
+@pytest.mark.skipif(
+    not (DOCS / "conf.py").exists() or "FLFALCON_DOCS_BUILD" not in __import__("os").environ,
+    reason="the site build runs in .ci/run; set FLFALCON_DOCS_BUILD=1 to run it here",
+)
+def test_the_site_builds_without_warnings(tmp_path):
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "sphinx",
+            "-W",
+            "--keep-going",
+            "-q",
+            "-b",
+            "html",
+            str(DOCS),
+            str(tmp_path / "html"),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert result.returncode == 0, result.stderr[-4000:]
