@@ -56,6 +56,16 @@ def test_docs_name_no_work_stage_tracker_number_or_outside_file(path):
     assert not hits, f"{_name(path)}:\n" + "\n".join(hits)
 
 
+SOURCES = sorted((ROOT / "src" / "flfalcon").rglob("*.py"))
+
+
+@pytest.mark.parametrize("path", SOURCES, ids=_name)
+def test_docstrings_name_no_work_stage_tracker_number_or_outside_file(path):
+    """The API reference is made of the docstrings: they follow the pages' rules."""
+    hits = forbidden_hits(path.read_text(encoding="utf-8"))
+    assert not hits, f"{_name(path)}:\n" + "\n".join(hits)
+
+
 @pytest.mark.parametrize(
     "line",
     [
@@ -145,6 +155,7 @@ def shown_commands() -> list[tuple[str, str]]:
             continue
         text = path.read_text(encoding="utf-8")
         for block in re.findall(r"```(?:sh|bash|console|shell)\n(.*?)```", text, re.S):
+            block = re.sub(r"\\\n\s*", " ", block)  # a command continued on the next line
             for match in COMMAND.finditer(block):
                 commands.append((_name(path), match.group(1)))
     return commands
@@ -188,3 +199,35 @@ def test_the_site_builds_without_warnings(tmp_path):
         text=True,
     )
     assert result.returncode == 0, result.stderr[-4000:]
+
+
+# The API reference documents every module that holds public names. Compiled internals and
+# drawing helpers are documented where they are used.
+INTERNAL_MODULES = {
+    "flfalcon",
+    "flfalcon.agents",
+    "flfalcon.art",
+    "flfalcon.rules",
+    "flfalcon.experiments",
+    "flfalcon.agents.falcon_step",
+    "flfalcon.art.kernels",
+    "flfalcon.envs.grid",
+    "flfalcon.envs.rendering",
+}
+
+
+def test_the_api_reference_lists_every_module():
+    listed = set(
+        re.findall(r"^\s+(flfalcon[\w.]*)\s*$", (DOCS / "api" / "index.md").read_text(), re.M)
+    )
+    modules = set()
+    for path in (ROOT / "src" / "flfalcon").rglob("*.py"):
+        parts = path.relative_to(ROOT / "src").with_suffix("").parts
+        name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+        if not any(p.startswith("_") and p != "__init__" for p in parts):
+            modules.add(name)
+    missing = sorted(modules - listed - INTERNAL_MODULES)
+    assert not missing, f"docs/api/index.md does not list {missing}"
+    assert not listed - modules, (
+        f"docs/api/index.md lists modules that do not exist: {sorted(listed - modules)}"
+    )

@@ -1,4 +1,4 @@
-"""The paper's two baselines: tabular Q-learning and the Monte-Carlo random policy (SPEC §4)."""
+"""The paper's two baselines: tabular Q-learning and the Monte-Carlo random policy."""
 
 from __future__ import annotations
 
@@ -23,8 +23,8 @@ from flfalcon.agents.encoding import ObservationEncoder, observation_key
 @dataclass
 class QLearningConfig(ParameterSet):
     """Tabular Q-learning with TD-FALCON's schedule and values, so the comparison is like for
-    like (SPEC §4): the same ε schedule, γ and initial Q. Its learning rate is its own: the
-    2008 simulator's ``QAlpha``, 0.5 (SPEC §4)."""
+    like: the same ε schedule, γ and initial Q. Its learning rate is its own: the
+    2008 simulator's ``QAlpha``, 0.5."""
 
     kind = "Q-learning"
 

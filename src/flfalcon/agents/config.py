@@ -1,8 +1,10 @@
 """The hyperparameters of every FALCON system, in one dataclass.
 
-Defaults are Table I of Teng & Tan 2015 and SPEC §2-3; each field's comment gives its symbol and
-source. The four switches of SPEC §4 choose the system; a preset is only a name for one
-combination of them. Every [choice] the SPEC makes is a field here too, so a user can change it.
+Defaults are Table I of Teng & Tan 2015 and the 2008 NTU simulator's values; each field's
+documentation gives its meaning, default, valid range and source. Four switches choose the
+system; a preset is only a name for one combination of them. Every reading the paper leaves
+open is a field here too, so a user can change it (the design record, docs/choices.md, gives
+each one's reason).
 """
 
 from __future__ import annotations
@@ -67,8 +69,8 @@ class ParameterSet:
             raise ValueError(f"unknown {cls.kind} parameters {unknown}")
 
 
-#: The readings of issue 15 as release 0.1 had them, before each became a parameter. A saved
-#: config without one of these fields was made under this value.
+#: The readings the paper leaves open as release 0.1 had them, before each became a parameter. A
+#: saved config without one of these fields was made under this value.
 RELEASE_0_1_READINGS = {
     "q_lookup": "hybrid",
     "one_hot_coding": "plain",
@@ -81,138 +83,250 @@ RELEASE_0_1_READINGS = {
 
 @dataclass
 class FalconConfig(ParameterSet):
-    """Every parameter of a TD-FALCON / FL-FALCON agent, under a readable name."""
+    """Every parameter of a TD-FALCON / FL-FALCON agent, under a readable name.
+
+    ``FalconConfig()`` is Table I of the paper: TD-FALCON on the paper's domains. Each field
+    below gives its meaning, default, valid range and source: [paper] (Teng & Tan 2015),
+    [simulator] (the NTU Minefield Navigation Simulator, 2008) or [choice] (neither says; the
+    design record gives the reason). :func:`~flfalcon.agents.presets.make_agent` sets the
+    generic defaults (:data:`~flfalcon.agents.presets.GENERIC_DEFAULTS`) on other
+    environments; ``validate`` refuses any value outside its range with a one-line message.
+    """
 
     kind = "FALCON"
 
-    # --- the four switches (SPEC §4)
-    q_estimate: str = "bounded"  # "bounded" (2)(3), "qpolar" (4) or "certainty" (5)
-    reward_vigilance_adaptation: str = "none"  # "none", "downward" (6) or "bidirectional"
-    adaptation_signal: str = "polarized"  # "polarized" (PolarizedQ) or "estimated" (estQ)
-    template_learning: str = "standard"  # "standard" (1) or "bidirectional" (7, BiLearn)
+    # Each field's documentation gives its meaning, default, valid range and source: [paper]
+    # (Teng & Tan 2015: an equation, Algorithm 1 or 2, Table I), [simulator] (the NTU Minefield
+    # Navigation Simulator, 2008), or [choice] (neither says; ours, with its reason in the
+    # design record, docs/choices.md).
 
-    # --- Fusion ART, Table I, per field (state, action, reward)
-    choice_parameters: tuple[float, float, float] = (0.1, 0.1, 0.1)  # α^k
-    contributions: tuple[float, float, float] = (1 / 3, 1 / 3, 1 / 3)  # γ^k
-    state_learning_rate: float = 1.0  # β^1
-    action_learning_rate: float = 1.0  # β^2
-    reward_learning_rate: float = 1.0  # β^3; BiLearn presets use 0.5 [SPEC choice]
-    state_vigilance: float = 0.95  # ρ^1
-    learn_action_vigilance: float = 1.0  # ρ^2 in LEARN
-    perform_action_vigilance: float = 0.0  # ρ^2 in PERFORM
-    match_tracking_step: float = 0.001  # ψ
-    overwrite_on_perfect_mismatch: bool = False  # the 2008 simulator's rule [pack], off
+    # --- the four switches: a preset is a name for one combination of them
+    #: The Q estimate: ``"bounded"`` (bounded Q-learning, eqs. (2)(3)), ``"qpolar"`` (QPolar,
+    #: eq. (4)) or ``"certainty"`` (Certainty-Q, eq. (5)). Default ``"bounded"``. [paper]
+    q_estimate: str = "bounded"
+    #: How the reward vigilance ρ³ adapts: ``"none"``, ``"downward"`` (eq. (6)) or
+    #: ``"bidirectional"`` (BiReward). Default ``"none"``. [paper]
+    reward_vigilance_adaptation: str = "none"
+    #: The signal of the ρ³ adaptation: ``"polarized"`` (PolarizedQ: this step's polarized
+    #: Q_new, before LEARN) or ``"estimated"`` (estQ: Q(s, a) read back after LEARN, applied from
+    #: the next step). Default ``"polarized"``. [paper]
+    adaptation_signal: str = "polarized"
+    #: Template learning: ``"standard"`` (eq. (1)) or ``"bidirectional"`` (BiLearn, eq. (7)).
+    #: Default ``"standard"``. [paper]
+    template_learning: str = "standard"
 
-    # --- reward vigilance ρ^3
-    learn_reward_vigilance: float = 0.5  # fixed ρ^3 in LEARN without adaptation [pack]
-    perform_reward_vigilance: float = 0.0  # fixed ρ^3 in PERFORM [pack]
-    initial_reward_vigilance: float = 1.0  # adaptive systems start high [SPEC choice]
-    # Where the adapted ρ^3 is used [SPEC choice]. §IV-B: ρ^3 "is used to select cognitive nodes
-    # that recommend action choices" (PERFORM), and PolarizedQ / estQ time it for LEARN. In LEARN
-    # alone it barely acts: Q moves little per step, so a matching node passes any ρ^3 up to ~0.8.
+    # --- Fusion ART, per field (state, action, reward)
+    #: α^k, the choice parameters of the state, action and reward fields: three numbers in
+    #: (0, 1]. Default (0.1, 0.1, 0.1). [paper, Table I]
+    choice_parameters: tuple[float, float, float] = (0.1, 0.1, 0.1)
+    #: γ^k, each field's contribution to the choice function: three numbers in [0, 1].
+    #: Default (1/3, 1/3, 1/3). [paper, Table I]
+    contributions: tuple[float, float, float] = (1 / 3, 1 / 3, 1 / 3)
+    #: β¹, the state field's learning rate, in [0, 1] (1: fuzzy AND, fast learning).
+    #: Default 1.0. [paper, Table I]
+    state_learning_rate: float = 1.0
+    #: β², the action field's learning rate, in [0, 1]. Default 1.0. [paper, Table I]
+    action_learning_rate: float = 1.0
+    #: β³, the reward field's learning rate, in [0, 1]. Default 1.0 [paper, Table I]; the
+    #: BiLearn presets use 0.5 [choice: with β = 1, eq. (7) equals eq. (1)].
+    reward_learning_rate: float = 1.0
+    #: ρ¹, the state vigilance, in [0, 1]: how closely a node's state template must match the
+    #: state. Higher means more, finer nodes. Default 0.95. [paper, Table I]
+    state_vigilance: float = 0.95
+    #: ρ² in LEARN, in [0, 1]: 1 lets a node learn only its own action. Default 1.0.
+    #: [paper, Table I]
+    learn_action_vigilance: float = 1.0
+    #: ρ² in PERFORM (Direct Code Access), in [0, 1]. Default 0.0. [paper, Table I]
+    perform_action_vigilance: float = 0.0
+    #: ψ, match tracking's step: after a mismatch the state vigilance rises to the node's match
+    #: plus ψ, for the rest of the search; in [0, 1]. Default 0.001. [paper, Algorithm 1]
+    match_tracking_step: float = 0.001
+    #: Overwrite node J with the input when its state matches perfectly but another field fails
+    #: in LEARN. Default False: Algorithm 1 has no such rule. [simulator]
+    overwrite_on_perfect_mismatch: bool = False
+
+    # --- reward vigilance ρ³
+    #: ρ³ in LEARN when it does not adapt, in [0, 1]. Default 0.5. [simulator]
+    learn_reward_vigilance: float = 0.5
+    #: ρ³ in PERFORM when it does not adapt, in [0, 1]. Default 0.0. [simulator]
+    perform_reward_vigilance: float = 0.0
+    #: The adaptive systems' starting ρ³, in [0, 1]. Default 1.0 [choice: §IV-B asks for "a
+    #: high value"].
+    initial_reward_vigilance: float = 1.0
+    #: Where the adapted ρ³ is used: ``"learn_and_perform"`` or ``"learn"``. Default
+    #: ``"learn_and_perform"`` [choice: §IV-B says ρ³ "is used to select cognitive nodes that
+    #: recommend action choices" (PERFORM); in LEARN alone it barely acts, since Q moves little
+    #: per step and a matching node passes any ρ³ up to about 0.8].
     adapted_vigilance_modes: str = "learn_and_perform"
-    adaptation_rate: float = 0.5  # ν
-    upper_scale: float = 1.05  # α_u
-    lower_scale: float = 0.95  # α_l
+    #: ν, the adaptation rate of eq. (6) and BiReward, in [0, 1]. Default 0.5. [paper]
+    adaptation_rate: float = 0.5
+    #: α_u, BiReward's upward scale: a positive finite number. Default 1.05. [paper]
+    upper_scale: float = 1.05
+    #: α_l, the downward scale of eq. (6) and BiReward: a positive finite number. Default 0.95.
+    #: [paper]
+    lower_scale: float = 0.95
 
-    # --- temporal difference learning, Table I
-    td_learning_rate: float = 0.1  # α of (2)
-    discount: float = 0.5  # γ of (3)
-    initial_q: float = 0.5  # the uncommitted node's Q [pack]
+    # --- temporal difference learning
+    #: α of eq. (2), the TD learning rate, in [0, 1]. Default 0.1 [paper, Table I]; 0.5 off the
+    #: paper's domains (``GENERIC_DEFAULTS``).
+    td_learning_rate: float = 0.1
+    #: γ of eq. (3), the discount, in [0, 1] (below 1 with a ``reward_range``). Default 0.5
+    #: [paper, Table I]; 0.9 off the paper's domains.
+    discount: float = 0.5
+    #: The Q of a state-action pair no node holds (the uncommitted node's readout), in [0, 1].
+    #: Default 0.5. [simulator]
+    initial_q: float = 0.5
 
-    # --- Q-value Polarization (4), Table I
-    initial_good_q: float = 0.75  # Q_g
-    initial_bad_q: float = 0.25  # Q_b
-    polarity_margin: float = 0.5  # Q_m
-    q_upper_bound: float = 0.95  # ζ_g (also caps (5))
-    q_lower_bound: float = 0.10  # ζ_b
-    qpolar_update: str = "both"  # "both" [SPEC: literal reading] or "polarity"
+    # --- Q-value Polarization, eq. (4)
+    #: Q_g, QPolar's starting "good" value, in [0, 1]. Default 0.75. [paper, Table I]
+    initial_good_q: float = 0.75
+    #: Q_b, QPolar's starting "bad" value, in [0, 1], with Q_b + Q_m ≤ Q_g. Default 0.25.
+    #: [paper, Table I]
+    initial_bad_q: float = 0.25
+    #: Q_m, the least gap QPolar keeps between Q_g and Q_b, in [0, 1]. Default 0.5.
+    #: [paper, Table I]
+    polarity_margin: float = 0.5
+    #: ζ_g, the bound of Q_g (it also caps eq. (5)), in [0, 1]. Default 0.95. [paper, Table I]
+    q_upper_bound: float = 0.95
+    #: ζ_b, the bound of Q_b, in [0, 1]. Default 0.10. [paper, Table I]
+    q_lower_bound: float = 0.10
+    #: Which running values QPolar updates: ``"both"`` (every step, Q_g first, then Q_b from the
+    #: new Q_g) or ``"polarity"`` (only the side the polarity selects). Default ``"both"``
+    #: [choice: the literal reading of eq. (4)].
+    qpolar_update: str = "both"
 
     # --- graded polarization, beyond the paper (docs/classic.md); the defaults are the paper's
-    # κ of rules.graded_polarization: Q = Q_new + κ (Q_pol - Q_new); 1 is eq. (4) / (5) exactly.
+    #: κ of ``rules.graded_polarization``, in [0, 1]: Q = Q_new + κ (Q_pol − Q_new); 1 is
+    #: eq. (4) / (5) exactly, 0 leaves Q_new as it is. Default 1.0. [choice, beyond the paper]
     polarization_strength: float = 1.0
-    # Whose Q_g, Q_b: "agent" (one pair, SPEC's reading) or "state_action" (a pair for each
-    # observation and action, kept by the agent; not saved in a model file).
+    #: Whose Q_g and Q_b: ``"agent"`` (one pair, the paper's reading) or ``"state_action"`` (a
+    #: pair for each observation and action, kept by the agent; not saved in a model file).
+    #: Default ``"agent"``. [choice, beyond the paper]
     qpolar_scope: str = "agent"
-    # τ of rules.commit_tolerant_vigilance: LEARN's ρ^3 is at most 1 - τ, so a node within τ of
-    # Q_new always resonates; 0 is the paper's LEARN.
+    #: τ of ``rules.commit_tolerant_vigilance``, in [0, 1]: LEARN's ρ³ is at most 1 − τ, so a
+    #: node within τ of Q_new always resonates; 0 is the paper's LEARN. Default 0.0.
+    #: [choice, beyond the paper]
     reward_commit_tolerance: float = 0.0
 
-    # --- Certainty-Q (5)
-    certainty_temperature: float = 0.5  # T
+    # --- Certainty-Q, eq. (5)
+    #: T, the temperature of eq. (5)'s softmax: a positive finite number. Default 0.5. [paper]
+    certainty_temperature: float = 0.5
 
-    # --- action selection, ε-greedy with Direct Code Access [pack]
+    # --- action selection: ε-greedy with Direct Code Access
+    #: ε at the start, in [0, 1]. Default 0.5. [simulator]
     initial_epsilon: float = 0.5
-    epsilon_decay: float = 0.0005  # subtracted after every trial
+    #: Subtracted from ε after every trial (or every step, ``epsilon_schedule = "steps"``), in
+    #: [0, 1]. Default 0.0005 [simulator]; 2.5e-5 a step off the paper's domains.
+    epsilon_decay: float = 0.0005
+    #: ε's floor, in [0, 1]. Default 0.005. [simulator]
     min_epsilon: float = 0.005
-    dca_choice_fields: str = "all"  # "all" as Algorithm 1 writes it; "state" as the pack does
+    #: The fields Direct Code Access chooses over: ``"all"`` (as Algorithm 1 writes it, so nodes
+    #: of high Q are preferred) or ``"state"`` (the simulator's). Default ``"all"``. [paper]
+    dca_choice_fields: str = "all"
 
-    # --- confidence and pruning, Table I
+    # --- confidence and pruning
+    #: Whether nodes are pruned. Default True [paper]; False off the paper's domains.
     pruning: bool = True
-    initial_confidence: float = 0.5  # c_j(0)
-    confidence_reinforcement_rate: float = 0.5  # η
-    confidence_decay_rate: float = 0.0005  # ζ
-    pruning_confidence_threshold: float = 0.65  # c^rec
-    pruning_age_threshold: int = 50  # σ^old, trials
-    # Which LEARN steps reinforce the resonating node [SPEC choice: polarity 1 only].
+    #: c_j(0), a new node's confidence, in [0, 1]. Default 0.5. [paper, Table I]
+    initial_confidence: float = 0.5
+    #: η: a reinforced node's confidence becomes c + η (1 − c); in [0, 1]. Default 0.5.
+    #: [paper, Table I]
+    confidence_reinforcement_rate: float = 0.5
+    #: ζ: after every trial every confidence becomes c − ζ c; in [0, 1]. Default 0.0005.
+    #: [paper, Table I]
+    confidence_decay_rate: float = 0.0005
+    #: c^rec: a node below this confidence may be pruned; in [0, 1]. Default 0.65.
+    #: [paper, Table I]
+    pruning_confidence_threshold: float = 0.65
+    #: σ^old: a node is pruned only from this age on, a non-negative integer (in ``age_unit``s).
+    #: Default 50. [paper, Table I]
+    pruning_age_threshold: int = 50
+    #: Which LEARN steps reinforce the resonating node: ``"positive_polarity"`` (steps of
+    #: polarity 1) or ``"always"``. Default ``"positive_polarity"`` [choice: the paper says the
+    #: winner is reinforced, not when; so pruning removes nodes that never helped].
     confidence_reinforcement: str = "positive_polarity"
 
-    # --- environments without info["polarity"] (SPEC §2 [choice])
+    # --- environments without info["polarity"]
+    #: The first step's polarity under ``polarity_rule = "reward_increase"`` (no previous
+    #: reward to compare with): 0 or 1. Default 0. [choice]
     first_step_polarity: int = 0
 
-    # --- readings the paper leaves open (issue 15; docs/choices.md gives each one's evidence)
-    # How Q(s, a) is read: "paper" — vigilance (ρ^1, 1, 0), only a node of action a can
-    # resonate, as in LEARN (§IV-A, SPEC §2); "simulator" — (0, 0, 0), the nearest node by
-    # choice wins [pack]; "hybrid" — (ρ^1, 0, 0), release 0.1's reading, which can return
-    # another action's node at the same state.
+    # --- readings the paper leaves open (docs/choices.md gives each one's evidence)
+    #: How Q(s, a) is read: ``"paper"`` (vigilance (ρ¹, 1, 0): only a node of action a can
+    #: resonate, LEARN's criteria, §IV-A), ``"simulator"`` ((0, 0, 0): the nearest node by
+    #: choice) or ``"hybrid"`` ((ρ¹, 0, 0), release 0.1's, which can read another action's node
+    #: at the same state). Default ``"paper"``. [paper]
     q_lookup: str = "paper"
-    # Components an env declares one-hot: "plain" copies them (the pack's 18 minefield values);
-    # "complement" complement-codes them like every other component (26 values).
+    #: Components an environment declares one-hot: ``"plain"`` copies them (the minefield's 18
+    #: values) or ``"complement"`` complement-codes them (26 values). Default ``"plain"``.
+    #: [simulator]
     one_hot_coding: str = "plain"
-    # What a node's age σ counts (σ^old = 50 "iterations"): "trials", the unit of the paper's
-    # "training iterations" in §V; or "steps", one per learning step. Confidence still decays
-    # once a trial either way.
+    #: What a node's age counts: ``"trials"`` (the paper's "training iterations", §V) or
+    #: ``"steps"``. Confidence decays once a trial either way. Default ``"trials"``. [paper]
     age_unit: str = "trials"
-    # Whether a node committed in this LEARN step is reinforced like a node that resonated.
+    #: Whether a node committed in this LEARN step is reinforced like one that resonated.
+    #: Default True [choice: neither source decides; both systems are slower without it].
     reinforce_new_nodes: bool = True
-    # A terminal step: "bootstrap" runs (2)(3) with max Q(s', a') = 1 at a success, 0 at a
-    # failure [paper (2)(3), pack values]; "assign" sets Q_new = 1 or 0 outright, as the
-    # pack's code does.
+    #: A terminal step: ``"bootstrap"`` runs (2)(3) with max Q(s′, a′) = 1 at a success and 0
+    #: at a failure [paper (2)(3), simulator values], or ``"assign"`` sets Q_new = 1 or 0
+    #: outright (the simulator's code). Default ``"bootstrap"``.
     terminal_update: str = "bootstrap"
-    # Algorithm 2 step 5, "Exploration Strategy [18]": [18] is Teng & Tan's knowledge-based
-    # exploration (IAT 2012), which steers exploration away from actions with low Q in similar
-    # situations. "knowledge_based": uniform over the valid actions the network does not
-    # already know to fail (Q(s, a) read from a node of action a below the initial Q), all of
-    # them when every one is known to fail [paper; the threshold is our choice]. "uniform":
-    # over every valid action, as the pack does.
+    #: Exploration (Algorithm 2 step 5, "Exploration Strategy [18]", Teng & Tan's
+    #: knowledge-based exploration, IAT 2012): ``"knowledge_based"`` draws uniformly among the
+    #: valid actions not known to fail (a node of that action with Q below ``initial_q``), all of
+    #: them when every one is; ``"uniform"`` among every valid action (the simulator's). Default
+    #: ``"knowledge_based"`` [paper; the threshold is our choice].
     exploration: str = "knowledge_based"
 
-    # --- implementation: "numba" (compiled), "numpy", or "auto" (numba when installed).
-    # Both give identical results; this only changes the speed.
+    # --- implementation
+    #: The search kernel: ``"numba"`` (compiled), ``"numpy"``, or ``"auto"`` (numba when
+    #: installed). Both give identical results; only the speed differs. Default ``"auto"``.
     search_kernel: str = "auto"
 
-    # --- any Gymnasium environment (issue 13). These defaults keep the paper's behaviour;
-    # make_agent applies presets.GENERIC_DEFAULTS on environments that are not the paper's.
-    # None: rewards as they are, in [0, 1]; (low, high): the affine map of
-    # rules/reward_scaling.py; "observed": that map over the rewards seen so far.
+    # --- any Gymnasium environment. These defaults keep the paper's behaviour; make_agent
+    # applies presets.GENERIC_DEFAULTS on environments that are not the paper's.
+    #: The rewards' range: ``None`` (used as they are; they must lie in [0, 1]), ``(low,
+    #: high)`` (the affine map of ``rules.reward_scaling`` into [0, 1 − γ]), or ``"observed"``
+    #: (that map over the rewards seen so far, widened as new ones come). Default None; off the
+    #: paper's domains, the range the environment declares, else ``"observed"``. [choice]
     reward_range: tuple[float, float] | str | None = None
-    terminal_values: str = (
-        "outcome"  # "outcome" (1 success, 0 failure) [pack] or "no_further_reward"
-    )
-    # Without info["polarity"]: SPEC §2's rule, "td_error" or "advantage" (rules.polarity).
+    #: The value after a terminal step: ``"outcome"`` (1 at a success, 0 at a failure
+    #: [simulator]) or ``"no_further_reward"`` (the mapped value of no further reward, which
+    #: keeps the map policy-invariant). Default ``"outcome"``; ``"no_further_reward"`` off the
+    #: paper's domains. [choice]
+    terminal_values: str = "outcome"
+    #: The polarity where the environment gives none: ``"reward_increase"`` (1 on a success or
+    #: a reward above the previous step's), ``"td_error"`` (1 where the TD error is positive)
+    #: or ``"advantage"`` (``rules.polarity``). Default ``"reward_increase"``; ``"td_error"``
+    #: off the paper's domains. [choice]
     polarity_rule: str = "reward_increase"
-    reward_field_update: str = "template"  # "template": the preset's rule; "assign": R = (Q, 1 - Q)
-    td_update: str = "bounded"  # "bounded": eq. (2); "plain": Q + α TD (rules.mapped_q_update)
-    # "fixed": initial_q as given; "zero_return": initial_q is kept at the mapped value of a
-    # return of 0 (rules.terminal_value), and follows an observed map as it widens.
+    #: How LEARN updates the reward field: ``"template"`` (the preset's rule, (1) or (7)) or
+    #: ``"assign"`` (the node holds (Q_new, 1 − Q_new)). Default ``"template"``; ``"assign"``
+    #: off the paper's domains (with eq. (1) and β³ = 1 a node's Q can only fall). [choice]
+    reward_field_update: str = "template"
+    #: The TD update: ``"bounded"`` (eq. (2)) or ``"plain"`` (Q + α TD,
+    #: ``rules.mapped_q_update``, which stays in [0, 1] under a reward map). Default
+    #: ``"bounded"``; ``"plain"`` off the paper's domains. [paper; choice]
+    td_update: str = "bounded"
+    #: ``"fixed"`` keeps ``initial_q`` as given; ``"zero_return"`` keeps it at the mapped value
+    #: of a return of 0 (tabular Q-learning's 0), following an observed map as it widens.
+    #: Default ``"fixed"``; ``"zero_return"`` off the paper's domains. [choice]
     initial_q_rule: str = "fixed"
-    # Exploiting: "direct_code_access" (Algorithm 2) or "q_values": the best Q(s, a) over the
-    # valid actions, read by the q_lookup reading; with the paper's, an action no node has
-    # learned at s counts initial_q, so an optimistic initial value sends the agent to try it.
+    #: Exploiting: ``"direct_code_access"`` (Algorithm 2) or ``"q_values"`` (the valid action of
+    #: highest Q(s, a), an action never learned at s reading ``initial_q``, so optimism
+    #: explores). Default ``"direct_code_access"``; ``"q_values"`` off the paper's domains.
+    #: [paper; choice]
     action_selection: str = "direct_code_access"
-    epsilon_schedule: str = "trials"  # epsilon_decay is subtracted after every trial or "steps"
-    observation_bounds: tuple | None = None  # (low, high) to scale a Box by, instead of its own
-    running_bounds_steps: int = 1000  # encodings over which an unbounded Box's bounds grow
+    #: When ``epsilon_decay`` is subtracted: after every ``"trials"`` or every ``"steps"``.
+    #: Default ``"trials"``; ``"steps"`` off the paper's domains. [simulator; choice]
+    epsilon_schedule: str = "trials"
+    #: ``(low, high)`` to scale a ``Box`` observation by instead of its own bounds (for an
+    #: unbounded one, such as CartPole's): two sequences of the observation's size, high > low.
+    #: Default None. [choice]
+    observation_bounds: tuple | None = None
+    #: Encodings over which an unbounded ``Box``'s running bounds grow before they are frozen: a
+    #: positive integer. Default 1000. [choice]
+    running_bounds_steps: int = 1000
 
     def validate(self) -> None:
         """Check every value; a bad one raises ``ValueError`` naming it and what was expected."""

@@ -3,7 +3,7 @@
 Every observation space becomes one flat list of components, each either *continuous* or part
 of a *one-hot group*, and the state vector is ``(c, 1 - c, h)``: the continuous components
 scaled to [0, 1], their complements, and the one-hot codes. Fuzzy AND then learns an interval
-per continuous component and a set of values per group (SPEC §2).
+per continuous component and a set of values per group.
 
 =================================  =============================================================
 space                              components
@@ -23,8 +23,8 @@ bounds (``|low|`` or ``|high|``    [choice]: the range of the values seen in the
                                    encoded as above; labels ``name[i]`` / ``key.sub``
 =================================  =============================================================
 
-For Minefield the result is SPEC §2's 18 values: 5 sonar readings, their 5 complements, and the
-8-way one-hot target bearing.
+For Minefield the result is the 2008 simulator's 18 values: 5 sonar readings, their 5
+complements, and the 8-way one-hot target bearing.
 
 Actions are the agents' own business (:class:`~flfalcon.agents.base.Agent`: a
 ``Discrete(n, start=k)`` space, network index i for the env's action k + i).

@@ -1,6 +1,6 @@
 """TD-FALCON (Algorithm 2) and its FL-FALCON enhancements, as one configurable agent.
 
-One step of :meth:`FalconAgent.observe` reads top to bottom as SPEC §2-3 write it:
+One step of :meth:`FalconAgent.observe` reads top to bottom as Algorithm 2 and §IV write it:
 
 1. Q(s, a) and max_a' Q(s', a') from the network (PERFORM-mode lookups);
 2. bounded Q-learning, eqs. (2)(3), with the success / failure terminal values;

@@ -1,4 +1,4 @@
-"""Every system of the paper's figures as a named preset (SPEC §4).
+"""Every system of the paper's figures as a named preset.
 
 A FALCON preset is only a name for one combination of :class:`FalconConfig`'s four switches (and
 BiLearn's reward learning rate); ``make_agent`` applies a user's overrides on top.
@@ -18,7 +18,7 @@ from flfalcon.agents.falcon import FalconAgent
 from flfalcon.agents.rewards import find_reward_range
 
 # BiLearn with β^3 = 1 would be eq. (1) again, so BiLearn systems learn the reward field at
-# half rate [SPEC §3 choice; the reproduction report sweeps it].
+# half rate [choice; the reproduction report sweeps it].
 _BILEARN = {"template_learning": "bidirectional", "reward_learning_rate": 0.5}
 
 
@@ -155,7 +155,7 @@ GENERIC_DEFAULTS: dict[str, Any] = {
 
 #: What the Q-learning baseline uses on an environment that is not one of the paper's: the
 #: discount and ε schedule of :data:`GENERIC_DEFAULTS`, and the textbook terminal value and
-#: initial Q, 0 (no further reward; the raw units of the same values FALCON maps). SPEC §4's
+#: initial Q, 0 (no further reward; the raw units of the same values FALCON maps). The paper's
 #: rule, like for like with FALCON; its learning rate stays its own (QAlpha, 0.5).
 GENERIC_Q_LEARNING_DEFAULTS: dict[str, Any] = {
     "discount": GENERIC_DEFAULTS["discount"],

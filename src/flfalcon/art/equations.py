@@ -89,7 +89,7 @@ def match_function(overlap: np.ndarray | float, input_norm: np.ndarray | float) 
     """Template matching, Algorithm 1 step 6: m_j^k = |x^k ∧ w_j^k| / |x^k|.
 
     A field whose input is all zeros (|x^k| = 0) matches every template perfectly, m = 1
-    (SPEC §1): it carries no information to mismatch on.
+    [choice]: it carries no information to mismatch on.
     """
     overlap = np.asarray(overlap, dtype=float)
     input_norm = np.asarray(input_norm, dtype=float)
@@ -107,7 +107,7 @@ def tracked_state_vigilance(
     """Match tracking, Algorithm 1 step 10: ρ^1 ← max(ρ^1, min(m_J^1 + ψ, 1)).
 
     The paper writes only ρ^1 = min(m + ψ, 1); the outer max keeps the state vigilance from ever
-    going down within one search, as the 2008 reference simulator does (SPEC §1).
+    going down within one search, as the 2008 reference simulator does.
     """
     return np.maximum(state_vigilance, np.minimum(state_match + step, 1.0))
 

@@ -2,7 +2,7 @@
 
 All committed templates live in one contiguous array whose capacity grows by doubling, so every
 operation is one numpy pass over the nodes and its cost is linear in their number. The per-node
-Python lists of other implementations make a learning step quadratic instead (SPEC §1).
+Python lists of other implementations make a learning step quadratic instead.
 
 The array is feature-major, ``(d_1 + ... + d_K, capacity)``: each template component is one
 contiguous row over all nodes. A field's overlap |x ∧ w_j| is then a handful of row additions,
@@ -91,7 +91,7 @@ def _per_field(value, n_fields: int, name: str) -> np.ndarray:
 class FusionART:
     """A Fusion ART network with K input fields (Algorithm 1 of Teng & Tan 2015).
 
-    Field 0 is the state field: match tracking raises its vigilance alone (SPEC §1). An
+    Field 0 is the state field: match tracking raises its vigilance alone [paper; simulator]. An
     uncommitted node with all-ones templates always exists; it takes part in code competition
     with its own choice value and always resonates.
 
@@ -107,7 +107,7 @@ class FusionART:
     match_tracking_step : ψ of Algorithm 1 step 10, 0.001.
     overwrite_on_perfect_mismatch : the 2008 simulator's rule: when node J matches the state
         perfectly (m^1 = 1) but fails another field during learning, J is overwritten with the
-        input. Algorithm 1 has no such rule, so it is off by default (SPEC §1).
+        input. Algorithm 1 has no such rule, so it is off by default [simulator].
     initial_confidence : c_j(0) of a new node, Table I: 0.5.
     confidence_reinforcement_rate : η, Table I: 0.5.
     confidence_decay_rate : ζ, Table I: 0.0005.

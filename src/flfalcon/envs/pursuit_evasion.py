@@ -125,7 +125,7 @@ class PursuitEvasionEnv(gym.Env):
     to around 2.86x10^10 possible states"; the feedback says how effective the evasion was; the
     success measure is "mission completion" [paper §V-B]. Everything else here is a
     **reconstruction** -- marked [choice] -- decided by this environment and documented below
-    (SPEC §6). The difficulty is set on the uniformly random valid policy alone (see Episode
+    [choice]. The difficulty is set on the uniformly random valid policy alone (see Episode
     End), never on a learner's result.
 
     **Arena** [choice]: a ``size`` x ``size`` grid (16 x 16, the minefield's size). A cell is
@@ -252,7 +252,7 @@ class PursuitEvasionEnv(gym.Env):
       truncates and needs no ``TimeLimit`` wrapper.
     - Stepping after the episode has ended raises ``gymnasium.error.ResetNeeded``.
 
-    **Difficulty** [SPEC §6: set on the uniformly random policy alone, never on a learner]:
+    **Difficulty** [choice: set on the uniformly random policy alone, never on a learner]:
     ``mission_steps`` is 11 so that the uniformly random valid policy completes 10-30 % of
     missions, as the paper's Monte-Carlo baseline does (10-30 %). Measured on the defaults,
     20 runs x 500 missions (run ``k``: first reset ``seed=k``, policy generator

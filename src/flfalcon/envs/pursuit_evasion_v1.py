@@ -71,7 +71,7 @@ class PursuitEvasionV1Env(PursuitEvasionEnv):
     """Blue evades a deterministic Red pursuer, using two safe areas [paper §V-B; reconstruction].
 
     v1 of :class:`~flfalcon.envs.pursuit_evasion.PursuitEvasionEnv`, built from every constraint
-    the paper's text and figures give (issue 16). **The design below -- every rule, argument
+    the paper's text and figures give. **The design below -- every rule, argument
     default and attribute -- was fixed from those constraints, the exact solver and the uniformly
     random policy alone, before any learner ran on v1.** Nothing here was set on a learner's
     result.
@@ -85,7 +85,7 @@ class PursuitEvasionV1Env(PursuitEvasionEnv):
     and 1 of projection, "up to around 2.86x10^10 possible states"; the feedback says how
     effective the evasion was; the success measure is "mission completion"; several systems
     reach 100 % completion (Fig. 6); a random policy completes 10-30 % [paper §V-B]. Everything
-    else is a **reconstruction**, marked [choice] (SPEC §6).
+    else is a **reconstruction**, marked [choice].
 
     What v1 changes from v0, and why (v0's other rules already meet the paper's, and are kept):
 
@@ -242,7 +242,7 @@ class PursuitEvasionV1Env(PursuitEvasionEnv):
     reaches its fixed point after 12 backward steps). The same holds on the smaller arenas the
     tests solve with their own copy of the rules.
 
-    **Difficulty** (constraint 2; SPEC §6: set on the uniformly random valid policy alone,
+    **Difficulty** (constraint 2; [choice]: set on the uniformly random valid policy alone,
     never on a learner): ``mission_steps`` is the length whose random completion rate is
     nearest the middle (20 %) of the paper's 10-30 % Monte-Carlo band. Measured on the
     defaults, 20 runs x 500 missions (run ``k``: first reset ``seed=k``, policy generator

@@ -2,10 +2,17 @@
 
 Each curve is the mean over runs of the ``window``-trial moving average of one CSV column
 [paper §V: "a fixed size window of 100 training iterations ... the mean values based on the 20
-runs"]. Before trial ``window`` the moving average is the mean over the trials so far [choice].
-The shaded band is ±1 standard deviation over runs (``band = "std"``, the default [choice]) or a
-normal-approximation 95 % interval of the mean, mean ± 1.96·sd/√n (``band = "ci95"``), clipped
-to the range the runs span (so a rate's band stays in [0, 1]); the figure says which.
+runs"]. A curve starts at the first full window, trial ``window`` [choice]: before it the
+average would be over fewer trials, a noisier quantity of another meaning, and where the two
+meet its slope would break. A run shorter than the window is averaged over all its trials, and
+the caption says which window was used. The shaded band is ±1 standard deviation over runs
+(``band = "std"``, the default [choice]) or a normal-approximation 95 % interval of the mean,
+mean ± 1.96·sd/√n (``band = "ci95"``), clipped to the range the runs span (so a rate's band stays
+in [0, 1]); the figure says which.
+
+Each system has its own colour and its own line style (:func:`line_styles`), so nine curves stay
+apart in print and for readers who do not tell colours apart; the legend sits outside the axes,
+where it covers no curve.
 
 Drawing uses matplotlib's Agg canvas directly (no pyplot), so it needs no display and leaves a
 user's own pyplot state alone.
@@ -22,7 +29,10 @@ from flfalcon.experiments.config import Experiment, FigureSpec
 from flfalcon.experiments.storage import atomic_write
 from flfalcon.experiments.summary import load_runs, moving_mean
 
-__all__ = ["plot_figure", "plot_figures"]
+__all__ = ["line_colors", "line_styles", "plot_figure", "plot_figures"]
+
+#: Dash patterns, cycled with the colours: no two neighbours in a legend share one.
+LINE_STYLES = ("-", "--", "-.", ":", (0, (5, 1, 1, 1, 1, 1)))
 
 _BAND_TEXT = {"std": "±1 std over runs", "ci95": "95 % CI of the mean (mean ± 1.96·sd/√n)"}
 
@@ -52,6 +62,12 @@ def line_colors(n: int) -> list:
     return [tuple(c) for c in colormaps["turbo"].resampled(n)(np.arange(n))]
 
 
+def line_styles(n: int) -> list:
+    """``n`` line styles: :data:`LINE_STYLES` in turn, so that with :func:`line_colors` no two of
+    up to ten systems look alike in colour or in dash pattern (five patterns, cycled)."""
+    return [LINE_STYLES[i % len(LINE_STYLES)] for i in range(n)]
+
+
 def plot_figure(
     experiment: Experiment,
     figure: FigureSpec,
@@ -61,43 +77,79 @@ def plot_figure(
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(8, 5.2), dpi=120)
+    fig = Figure(figsize=(10, 5.2), dpi=120)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
     scale = 100.0 if figure.percent else 1.0
-    colors = line_colors(len(experiment.systems))
-    counts = []
-    for system, color in zip(experiment.systems, colors, strict=True):
+    n_systems = len(experiment.systems)
+    styles = zip(line_colors(n_systems), line_styles(n_systems), strict=True)
+    counts, windows = [], set()
+    for system, (color, style) in zip(experiment.systems, styles, strict=True):
         data = runs.get(system.label, [])
         if not data or not any(np.isfinite(r[figure.metric]).any() for r in data):
             continue  # no runs yet, or a column without meaning for it (NaN): nothing to draw
         counts.append(len(data))
-        x = np.arange(1, len(data[0][figure.metric]) + 1)
-        mean, lo, hi = _curves(data, figure.metric, experiment.window, figure.band)
-        ax.plot(x, mean * scale, color=color, linewidth=1.4, label=system.name)
-        ax.fill_between(x, lo * scale, hi * scale, color=color, alpha=0.15, linewidth=0)
+        n_trials = len(data[0][figure.metric])
+        # The window actually used: the experiment's, or the whole run where it is shorter.
+        window = max(1, min(experiment.window, n_trials))
+        windows.add(window)
+        mean, lo, hi = _curves(data, figure.metric, window, figure.band)
+        first = window - 1  # the first full window: no curve over fewer trials before it
+        x = np.arange(window, n_trials + 1)
+        ax.plot(
+            x,
+            mean[first:] * scale,
+            color=color,
+            linestyle=style,
+            linewidth=1.5,
+            label=system.name,
+        )
+        ax.fill_between(
+            x, lo[first:] * scale, hi[first:] * scale, color=color, alpha=0.12, linewidth=0
+        )
     if figure.yscale == "log":
         ax.set_yscale("log")  # systems at zero (Monte-Carlo's population) drop out of view
     ax.set_xlabel("Trial")
     ax.set_ylabel(figure.ylabel)
-    ax.set_xlim(1, experiment.trials)
+    left = min(windows) if windows else 1
+    ax.set_xlim(left, max(experiment.trials, left + 1))  # one point: still a range
     if figure.title:
         ax.set_title(figure.title)
     ax.grid(True, alpha=0.3)
     if counts:
-        ax.legend(fontsize=8, loc="best")
+        # Outside the axes, on the right: the legend never covers a curve.
+        ax.legend(
+            fontsize=8,
+            loc="upper left",
+            bbox_to_anchor=(1.01, 1.0),
+            borderaxespad=0.0,
+            frameon=False,
+            handlelength=3.0,
+        )
     if not counts:
         n = "no complete runs yet"
     elif len(set(counts)) == 1:
         n = f"{counts[0]} run" + ("s" if counts[0] > 1 else "")
     else:
         n = f"{min(counts)}-{max(counts)} runs per system"
-    w = experiment.window
+    if len(windows) == 1:
+        (w,) = windows
+        window_text = (
+            f"a {w}-trial moving window, from the first full window (trial {w})"
+            if w == experiment.window
+            else f"a {w}-trial moving window (the whole run: the experiment's window of "
+            f"{experiment.window} trials is longer), from trial {w}"
+        )
+    else:
+        window_text = (
+            f"a moving window of {min(windows)}-{max(windows)} trials (the experiment's "
+            f"{experiment.window}, or the whole run where shorter), from the first full window"
+        )
     fig.text(
         0.01,
         0.01,
-        f"Mean over {n} of a {w}-trial moving window (before trial {w}: mean over the trials "
-        f"so far). Band: {_BAND_TEXT[figure.band]}, clipped to the runs' range.",
+        f"Mean over {n} of {window_text}. Band: {_BAND_TEXT[figure.band]}, clipped to the "
+        "runs' range.",
         fontsize=7,
         color="0.3",
     )

@@ -44,7 +44,7 @@ def _clip_unit(value):
 
 @jitable
 def clip_unit_scalar(value):
-    """min(max(value, 0), 1) of one float: the clip of SPEC §2-3."""
+    """min(max(value, 0), 1) of one float: the clip that keeps Q in [0, 1]."""
     return min(max(value, 0.0), 1.0)
 
 
@@ -139,7 +139,7 @@ def bounded_q_update(q, td_error, learning_rate=0.1):
     -----
     The factor (1 - Q) bounds Q from above only for α TD_err ≤ 1; a large α with a
     positive TD error can still overshoot 1, and a negative one can undershoot 0, hence
-    the clip (SPEC §2).
+    the clip.
     """
     return _clip_unit(bounded_q_value(q, td_error, learning_rate))
 
@@ -149,7 +149,7 @@ def bootstrap_value(next_max_q, terminated, success):
 
     At a terminal step the next state has no future: a success terminal is worth the
     best possible value 1, a failure terminal (e.g. a mine) is worth 0. Otherwise the
-    network's estimate ``next_max_q`` is used [SPEC §2, from the NTU 2008 simulator].
+    network's estimate ``next_max_q`` is used [the NTU 2008 simulator].
 
     Parameters
     ----------

@@ -2,7 +2,7 @@
 
 Teng & Tan 2015 (Section IV-A) only say the polarity ε(s, a) ∈ {0, 1} comes from "a
 polarization function aligned to the reward function". Environments of this package
-supply it; for any other environment this rule stands in [SPEC §2, choice].
+supply it; for any other environment this rule stands in [choice].
 """
 
 from __future__ import annotations

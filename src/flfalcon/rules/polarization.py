@@ -161,7 +161,7 @@ def qpolar_step(
         Lower bound ζ_b (Table I).
     update : {"both", "polarity"}, default "both"
         Which running values this step updates. The paper gives both update formulas
-        without saying when each applies [SPEC §3, choice]:
+        without saying when each applies [choice]:
 
         - ``"both"`` (the literal reading): Q_g and Q_b are both updated every step,
           Q_g first; the Q_b update then uses the new Q_g.

@@ -6,7 +6,7 @@ field. Eq. (6) only lowers it (from a high start); the Bi-directional Adaptation
 (polarity 0). The signal Q is the polarized Q^new (PolarizedQ) or the learned Q(s, a)
 (estQ); choosing between them is the agent's business.
 
-Every result is clipped to [0, 1] (SPEC §3). Scalars in, Python floats out; numpy arrays
+Every result is clipped to [0, 1]. Scalars in, Python floats out; numpy arrays
 work elementwise.
 """
 
