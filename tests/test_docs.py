@@ -56,7 +56,7 @@ def test_docs_name_no_work_stage_tracker_number_or_outside_file(path):
     assert not hits, f"{_name(path)}:\n" + "\n".join(hits)
 
 
-SOURCES = sorted((ROOT / "src" / "flfalcon").rglob("*.py"))
+SOURCES = sorted(p for p in (ROOT / "src" / "flfalcon").rglob("*") if p.suffix in (".py", ".toml"))
 
 
 @pytest.mark.parametrize("path", SOURCES, ids=_name)
