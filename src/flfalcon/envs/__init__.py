@@ -32,7 +32,8 @@ def register_environments() -> None:
     ``flfalcon/PursuitEvasion-v1`` is its revision
     :class:`flfalcon.envs.pursuit_evasion_v1.PursuitEvasionV1Env`, registered the same way.
 
-    ``flfalcon/MiniGridSymbolic-v0`` is a MiniGrid room observed by the agent's cell and heading
+    ``flfalcon/MiniGridSymbolic-v0`` is a MiniGrid Empty or DoorKey room observed by its
+    symbolic state: the agent's cell and heading, and in DoorKey the key and the door
     (:mod:`flfalcon.envs.minigrid_symbolic`; needs ``minigrid``). It keeps MiniGrid's own
     time limit.
     """
