@@ -135,6 +135,20 @@ def test_bad_step_returns_are_named(result, message, preset):
         make_agent(preset, env).learn(env, trials=1)
 
 
+class OldResetEnv(FixedLengthEnv):
+    """The old Gym API's reset: the observation alone."""
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return 0
+
+
+def test_a_reset_without_info_is_named():
+    env = OldResetEnv()
+    with pytest.raises(ValueError, match=r"env.reset must return \(obs, info\), got int"):
+        make_agent("q-learning", env).learn(env, trials=1)
+
+
 def test_multidiscrete_hint_names_vector_envs():
     env = FixedLengthEnv()
     env.action_space = gym.spaces.MultiDiscrete([2, 2])

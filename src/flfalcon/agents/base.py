@@ -348,6 +348,37 @@ def trial_outcome(
     return TIMEOUT, success
 
 
+def checked_reset(env: gym.Env, seed: int | None = None) -> tuple:
+    """``env.reset(seed=seed)``, with a clear error for a return that is not ``(obs, info)``.
+
+    Parameters
+    ----------
+    env : gymnasium.Env
+        The environment.
+    seed : int or None
+        The reset's seed.
+
+    Returns
+    -------
+    tuple
+        ``(obs, info)``, ``info`` a dict (``None`` becomes ``{}``).
+
+    Raises
+    ------
+    ValueError
+        When the reset returns anything but a pair (the old Gym API returns the observation
+        alone).
+    """
+    result = env.reset(seed=seed)
+    if not isinstance(result, tuple) or len(result) != 2:
+        what = f"a {len(result)}-tuple" if isinstance(result, tuple) else type(result).__name__
+        raise ValueError(
+            f"env.reset must return (obs, info), got {what} (the old Gym API returns the "
+            "observation alone)"
+        )
+    return result[0], info_dict(result[1])
+
+
 def checked_step(env: gym.Env, action) -> tuple:
     """``env.step(action)``, with a clear error for a return that is not Gymnasium's.
 
@@ -629,12 +660,11 @@ class Agent:
         -------
         TrialRecord
         """
-        obs, info = env.reset(seed=seed)
+        obs, info = checked_reset(env, seed)
         self._trial_steps = 0
         self._trial_exploited = 0
         epsilon, vigilance = self.epsilon, self.reward_vigilance
         episode_return, reward = 0.0, 0.0
-        info = info_dict(info)
         terminated = truncated = False
         steps = 0
         while not (terminated or truncated):

@@ -20,9 +20,9 @@ from flfalcon.agents.base import (
     DEFAULT_MAX_TRIAL_STEPS,
     Agent,
     check_single_env,
+    checked_reset,
     checked_step,
     has_time_limit,
-    info_dict,
 )
 from flfalcon.agents.success import episode_success
 
@@ -140,8 +140,7 @@ def play_episode(
         (:func:`~flfalcon.agents.success.episode_success`).
     """
     cap = step_cap(env, max_episode_steps)
-    obs, info = env.reset(seed=seed)
-    info = info_dict(info)
+    obs, info = checked_reset(env, seed)
     terminated = truncated = False
     steps, total = 0, 0.0
     if on_step is not None:
