@@ -21,25 +21,26 @@ of them returns ``False``.
 The loggers write these keys, each under the name the field uses (Stable-Baselines3's where it
 has one):
 
-==========================  =====================================================================
-Key                         Value
-==========================  =====================================================================
-``rollout/ep_rew_mean``     mean return of the last ``window`` trials (default 100)
-``rollout/ep_len_mean``     mean length of the last ``window`` trials, in steps
-``rollout/success_rate``    share of successes among those of known success (NaN if none known)
-``trial/episode_return``    the trial's return
-``trial/steps``             the trial's length
-``trial/success``           1, 0, or NaN (unknown: :func:`~flfalcon.agents.success.episode_success`)
-``falcon/code_population``  the code population after the trial (NaN for a network)
-``falcon/epsilon``          the exploration rate ε at the trial's start
-``falcon/reward_vigilance`` the reward vigilance ρ³ at the trial's start (NaN: none)
-``falcon/exploitation``     the share of the trial's actions that exploited knowledge
-``time/fps``                steps per second since this ``learn`` call began
-``time/total_timesteps``    steps so far, over every ``learn`` call with this callback
-``time/trials``             trials so far, likewise
-``eval/mean_reward``        an :class:`EvalCallback`'s latest mean return (and ``eval/std_reward``,
-                            ``eval/mean_ep_length``, ``eval/success_rate``), on the trials it ran
-==========================  =====================================================================
+============================  ===================================================================
+Key                           Value
+============================  ===================================================================
+``rollout/ep_rew_mean``       mean return of the last ``window`` trials (default 100)
+``rollout/ep_len_mean``       mean length of the last ``window`` trials, in steps
+``rollout/success_rate``      share of successes among those of known success (NaN if none known)
+``trial/episode_return``      the trial's return
+``trial/steps``               the trial's length
+``trial/success``             1, 0, or NaN (unknown, :func:`~flfalcon.agents.episode_success`)
+``falcon/code_population``    the code population after the trial (NaN for a network)
+``falcon/epsilon``            the exploration rate ε at the trial's start
+``falcon/reward_vigilance``   the reward vigilance ρ³ at the trial's start (NaN: none)
+``falcon/exploitation``       the share of the trial's actions that exploited knowledge
+``time/fps``                  steps per second since this ``learn`` call began
+``time/total_timesteps``      steps so far, over every ``learn`` call with this callback
+``time/trials``               trials so far, likewise
+``eval/mean_reward``          an :class:`EvalCallback`'s latest mean return (and
+                              ``eval/std_reward``, ``eval/mean_ep_length``,
+                              ``eval/success_rate``), on the trials it ran
+============================  ===================================================================
 
 Put an :class:`EvalCallback` before the loggers in the list, so that they write its results at the
 trial it ran.

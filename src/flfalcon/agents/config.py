@@ -238,8 +238,8 @@ class FalconConfig(ParameterSet):
     #: c^rec: a node below this confidence may be pruned; in [0, 1]. Default 0.65.
     #: [paper, Table I]
     pruning_confidence_threshold: float = 0.65
-    #: σ^old: a node is pruned only from this age on, a non-negative integer (in ``age_unit``s).
-    #: Default 50. [paper, Table I]
+    #: σ^old: a node is pruned only from this age on, a non-negative integer, counted in the
+    #: unit ``age_unit`` names. Default 50. [paper, Table I]
     pruning_age_threshold: int = 50
     #: Which LEARN steps reinforce the resonating node: ``"positive_polarity"`` (steps of
     #: polarity 1) or ``"always"``. Default ``"positive_polarity"`` [choice: the paper says the

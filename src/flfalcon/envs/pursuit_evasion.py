@@ -297,9 +297,12 @@ class PursuitEvasionEnv(gym.Env):
 
     - ``size`` (16) [choice]: side of the square arena, 4 to 256 (``MAX_GRID_SIZE``, a cap on
       memory: a model file cannot ask for an arena that fills it).
-    - ``mission_steps`` (11) [choice, set on the random policy]: steps Blue must survive.
-    - ``max_shelter_steps`` (3) [choice]: most consecutive steps Blue may end in safe areas.
-    - ``min_start_range`` (4) [choice]: least starting range from Red to Blue, at least 1.
+    - ``mission_steps`` (11) [choice, set on the random policy]: steps Blue must survive, at
+      least 1.
+    - ``max_shelter_steps`` (3) [choice]: most consecutive steps Blue may end in safe areas,
+      at least 1.
+    - ``min_start_range`` (4) [choice]: least starting range from Red to Blue, 1 to
+      ``size // 2``.
     - ``safe_areas`` (``None`` = :func:`default_safe_areas`) [choice]: two ``(x, y, width,
       height)`` rectangles.
     - ``render_mode``: ``None``, ``"ansi"`` (text grid: ``B`` Blue, ``R`` Red, ``#`` safe

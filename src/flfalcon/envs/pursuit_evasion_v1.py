@@ -279,10 +279,13 @@ class PursuitEvasionV1Env(PursuitEvasionEnv):
                    render_mode="ansi")
     ```
 
-    - ``size`` (16) [choice]: side of the square arena, at least 4.
-    - ``mission_steps`` (12) [choice, set on the random policy]: steps Blue must survive.
-    - ``max_shelter_steps`` (3) [choice]: most consecutive steps Blue may end in safe areas.
-    - ``min_start_range`` (4) [choice]: least starting range from Red to Blue, at least 1.
+    - ``size`` (16) [choice]: side of the square arena, 4 to 256 (``MAX_GRID_SIZE``).
+    - ``mission_steps`` (12) [choice, set on the random policy]: steps Blue must survive, at
+      least 1.
+    - ``max_shelter_steps`` (3) [choice]: most consecutive steps Blue may end in safe areas,
+      at least 1.
+    - ``min_start_range`` (4) [choice]: least starting range from Red to Blue, 1 to
+      ``size // 2``.
     - ``safe_areas`` (``None`` = :func:`~flfalcon.envs.pursuit_evasion.default_safe_areas`)
       [choice]: two ``(x, y, width, height)`` rectangles.
     - ``render_mode``: ``None``, ``"ansi"`` or ``"rgb_array"``, drawn as v0 draws them (text
