@@ -56,6 +56,7 @@ suppress_warnings = []
 nb_execution_mode = "cache"
 nb_execution_timeout = 300
 nb_execution_raise_on_error = True
+nb_execution_in_temp = True  # files a page writes (model.npz, progress.csv) stay out of docs/
 nb_execution_show_tb = True
 nb_merge_streams = True
 
