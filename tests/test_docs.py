@@ -231,3 +231,14 @@ def test_the_api_reference_lists_every_module():
     assert not listed - modules, (
         f"docs/api/index.md lists modules that do not exist: {sorted(listed - modules)}"
     )
+
+
+def test_the_executed_pages_leave_no_files_beside_them():
+    """The notebooks run in a temporary directory: nothing they write lands in docs/."""
+    stray = [
+        str(p.relative_to(ROOT))
+        for folder in ("guide", "tutorials")
+        for p in (DOCS / folder).iterdir()
+        if p.suffix != ".md"
+    ]
+    assert not stray, f"files beside the executed pages: {stray}"
