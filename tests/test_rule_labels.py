@@ -7,6 +7,7 @@ import pytest
 import flfalcon
 from flfalcon.agents.falcon import Rule
 from flfalcon.envs.minefield import OBSERVATION_LABELS
+from flfalcon.envs.pursuit_evasion_v1 import OBSERVATION_LABELS as OBSERVATION_LABELS_PE
 
 
 def hand_built_minefield_state():
@@ -80,3 +81,14 @@ def test_a_one_hot_label_reads_as_its_value_only_when_set():
         str(rule)
         == "IF bearing = left AND speed = 0.5 AND x=y in [0.2, 0.4] THEN action 1 (Q = 0.500)"
     )
+
+
+def test_pursuit_evasion_rules_read_its_attributes():
+    env = gym.make("flfalcon/PursuitEvasion-v1")
+    obs, _ = env.reset(seed=3)
+    agent = flfalcon.make_agent("td-falcon", env, seed=0)
+    agent.network.commit([agent.encoder.encode(obs), np.eye(8)[0], np.array([0.6, 0.4])])
+    text = str(agent.rules()[0])
+    bearing = OBSERVATION_LABELS_PE[int(np.flatnonzero(obs[:8])[0])].split("=")[1]
+    assert f"enemy_bearing = {bearing} AND enemy_range = " in text
+    assert "shelter_a_range = " in text and "x[" not in text
