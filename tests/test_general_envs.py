@@ -562,19 +562,19 @@ def test_symbolic_minigrid_refuses_layouts_it_cannot_represent():
 
 def test_td_falcon_learns_doorkey_through_the_symbolic_observation():
     # Measured, mean return over trials 101-150 of 150: td-falcon 0.864, 0.268 and 0.652 on
-    # seeds 0, 1 and 2; uniformly random actions 0.03 (300 episodes). Observed by cell and
-    # heading alone, DoorKey was not learnable (0.00). The threshold, random + 0.2, lies under
-    # the slowest seed's return, so a change that only reshuffles the run passes and one that
-    # loses the key or the door from the state fails.
+    # seeds 0, 1 and 2; uniformly random actions 0.03 over 300 episodes, 0.003 to 0.091 over
+    # 50-trial blocks. Observed by cell and heading alone, DoorKey was not learnable (0.00).
+    # The threshold, random + 0.2, lies under the slowest seed's return, so a change that only
+    # reshuffles the run passes and one that loses the key or the door from the state fails.
     pytest.importorskip("minigrid")
 
-    def late_return(name, seed):
+    def late_return(name, trials):
         env = gym.make("flfalcon/MiniGridSymbolic-v0", env_id="MiniGrid-DoorKey-5x5-v0")
-        agent = make_agent(name, env, seed=seed)
-        return agent.learn(env, trials=150, seed=seed).column("episode_return")[-50:].mean()
+        agent = make_agent(name, env, seed=0)
+        return agent.learn(env, trials=trials, seed=0).column("episode_return")[-50:].mean()
 
-    falcon = late_return("td-falcon", 0)
-    random = late_return("monte-carlo", 0)
+    falcon = late_return("td-falcon", 150)
+    random = late_return("monte-carlo", 50)  # random play does not learn: 50 trials will do
     assert falcon > random + 0.2, (falcon, random)
 
 
