@@ -56,9 +56,9 @@ def extra_install_hint(extra: str, package_file: str | Path | None = None) -> st
         from another URL; ``pip install "flfalcon[extra]"`` otherwise (a package index).
     """
     if package_file is None:
-        import flfalcon
-
-        package_file = flfalcon.__file__
+        # This module sits beside the package's __init__.py (importing the package here would
+        # make an import cycle: the package imports the agents, which import this).
+        package_file = Path(__file__).with_name("__init__.py")
     root = _checkout_of(Path(package_file))
     direct = _direct_url() or {}
     url = direct.get("url", "")

@@ -113,11 +113,8 @@ def default_workers() -> int:
 
 
 def _make_agent(preset: str, env, seed: int, overrides: dict[str, Any]):
-    import flfalcon
+    from flfalcon.agents import make_agent
 
-    make_agent = getattr(flfalcon, "make_agent", None)
-    if make_agent is None:
-        from flfalcon.agents import make_agent
     return make_agent(preset, env, seed=seed, **overrides)
 
 
@@ -165,7 +162,9 @@ def run_task(task: Task, report: Callable[[int], None] | None = None) -> TaskRes
     """Train one system for one run and return its CSV; ``report(n)`` hears of trials done."""
     import gymnasium as gym
 
-    import flfalcon  # noqa: F401 - registers the environments in a fresh worker
+    from flfalcon.envs import register_environments
+
+    register_environments()  # a fresh worker has imported only this module's package
 
     started = time.perf_counter()
     cpu_started = time.process_time()

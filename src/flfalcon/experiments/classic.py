@@ -27,7 +27,7 @@ import numpy as np
 
 from flfalcon.experiments.config import Experiment, load_experiment
 from flfalcon.experiments.storage import atomic_write, read_run_log
-from flfalcon.experiments.summary import describe, load_runs, moving_mean
+from flfalcon.experiments.summary import describe, load_runs, moving_mean, reward_threshold
 
 __all__ = [
     "classic_experiments",
@@ -61,19 +61,6 @@ def classic_files() -> list[Path]:
 def classic_experiments() -> list[tuple[Path, Experiment]]:
     """The suite's experiment files and experiments, in the order of the file names."""
     return [(path, load_experiment(path)) for path in classic_files()]
-
-
-def reward_threshold(experiment: Experiment) -> float | None:
-    """Gymnasium's ``reward_threshold`` for the experiment's environment, if it defines one."""
-    import gymnasium as gym
-
-    import flfalcon  # noqa: F401 - registers flfalcon/... ids
-
-    try:
-        threshold = gym.spec(experiment.env_id).reward_threshold
-    except gym.error.Error:
-        return None
-    return None if threshold is None else float(threshold)
 
 
 def first_trial_reaching_return(returns: np.ndarray, threshold: float, window: int) -> int | None:

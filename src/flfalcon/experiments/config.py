@@ -72,8 +72,6 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from flfalcon.experiments.greedy import EvaluationSpec
-
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover - exercised on Python 3.10 only
@@ -141,6 +139,21 @@ def paper_name(preset: str) -> str:
         return agents_paper_name(preset)
     except (ImportError, ValueError):
         return _PAPER_NAMES.get(preset, preset)
+
+
+@dataclass(frozen=True)
+class EvaluationSpec:
+    """The ``[evaluation]`` table: every ``every`` trials, ``episodes`` greedy episodes."""
+
+    every: int
+    episodes: int = 10
+
+    def checkpoints(self, trials: int) -> list[int]:
+        """The trials after which the run is evaluated: multiples of ``every``, and the last."""
+        points = list(range(self.every, trials + 1, self.every))
+        if not points or points[-1] != trials:
+            points.append(trials)
+        return points
 
 
 @dataclass(frozen=True)

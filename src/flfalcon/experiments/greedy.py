@@ -30,11 +30,12 @@ import copy
 import csv
 import io
 import math
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from flfalcon.experiments.config import EvaluationSpec
 
 __all__ = [
     "EVAL_FIELDS",
@@ -59,21 +60,6 @@ EVAL_FIELDS = (
     "mean_length",
 )
 _EVAL_STREAM = 2
-
-
-@dataclass(frozen=True)
-class EvaluationSpec:
-    """The ``[evaluation]`` table: every ``every`` trials, ``episodes`` greedy episodes."""
-
-    every: int
-    episodes: int = 10
-
-    def checkpoints(self, trials: int) -> list[int]:
-        """The trials after which the run is evaluated: multiples of ``every``, and the last."""
-        points = list(range(self.every, trials + 1, self.every))
-        if not points or points[-1] != trials:
-            points.append(trials)
-        return points
 
 
 def evaluation_seed(seed: int, run: int, training_seeds: tuple[int, ...] = (), episodes: int = 1):

@@ -10,9 +10,10 @@ the caption says which window was used. The shaded band is ±1 standard deviatio
 mean ± 1.96·sd/√n (``band = "ci95"``), clipped to the range the runs span (so a rate's band stays
 in [0, 1]); the figure says which.
 
-Each system has its own colour and its own line style (:func:`line_styles`), so nine curves stay
-apart in print and for readers who do not tell colours apart; the legend sits outside the axes,
-where it covers no curve.
+Each system has its own colour and its own line style
+(:func:`~flfalcon.experiments.line_styles.line_styles`), so nine curves stay apart in print
+and for readers who do not tell colours apart; the legend sits outside the axes, where it
+covers no curve.
 
 Drawing uses matplotlib's Agg canvas directly (no pyplot), so it needs no display and leaves a
 user's own pyplot state alone.
@@ -26,13 +27,11 @@ from pathlib import Path
 import numpy as np
 
 from flfalcon.experiments.config import Experiment, FigureSpec
+from flfalcon.experiments.line_styles import LINE_STYLES, line_colors, line_styles
 from flfalcon.experiments.storage import atomic_write
 from flfalcon.experiments.summary import load_runs, moving_mean
 
-__all__ = ["line_colors", "line_styles", "plot_figure", "plot_figures"]
-
-#: Dash patterns, cycled with the colours: no two neighbours in a legend share one.
-LINE_STYLES = ("-", "--", "-.", ":", (0, (5, 1, 1, 1, 1, 1)))
+__all__ = ["LINE_STYLES", "line_colors", "line_styles", "plot_figure", "plot_figures"]
 
 _BAND_TEXT = {"std": "±1 std over runs", "ci95": "95 % CI of the mean (mean ± 1.96·sd/√n)"}
 
@@ -48,24 +47,6 @@ def _curves(runs: list[dict[str, np.ndarray]], metric: str, window: int, band: s
     lo = np.maximum(mean - half, stack.min(axis=0))
     hi = np.minimum(mean + half, stack.max(axis=0))
     return mean, lo, hi
-
-
-def line_colors(n: int) -> list:
-    """``n`` colours, no two alike: the default cycle up to 10, tab20 up to 20, then ``n``
-    evenly spaced points of the ``turbo`` colour map (distinct, if ever harder to tell apart)."""
-    if n <= 10:
-        return [f"C{i}" for i in range(n)]
-    from matplotlib import colormaps
-
-    if n <= 20:
-        return [colormaps["tab20"](i) for i in range(n)]
-    return [tuple(c) for c in colormaps["turbo"].resampled(n)(np.arange(n))]
-
-
-def line_styles(n: int) -> list:
-    """``n`` line styles: :data:`LINE_STYLES` in turn, so that with :func:`line_colors` no two of
-    up to ten systems look alike in colour or in dash pattern (five patterns, cycled)."""
-    return [LINE_STYLES[i % len(LINE_STYLES)] for i in range(n)]
 
 
 def plot_figure(

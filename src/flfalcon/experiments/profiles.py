@@ -15,6 +15,7 @@ import io
 import numpy as np
 
 from flfalcon.experiments.aggregates import performance_profile
+from flfalcon.experiments.line_styles import line_colors
 
 __all__ = [
     "eval_curve_png",
@@ -131,8 +132,6 @@ def eval_curve_png(experiment, figure, runs: dict[str, list[dict[str, np.ndarray
     band +-1 standard deviation (``band = "std"``) or the 95 % interval of the mean."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-
-    from flfalcon.experiments.plotting import line_colors
 
     fig = Figure(figsize=(8, 5.2), dpi=120)
     FigureCanvasAgg(fig)

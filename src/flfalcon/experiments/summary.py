@@ -298,11 +298,24 @@ def summarize(
     return rows
 
 
+def reward_threshold(experiment: Experiment) -> float | None:
+    """Gymnasium's ``reward_threshold`` for the experiment's environment, if it defines one."""
+    import gymnasium as gym
+
+    from flfalcon.envs import register_environments
+
+    register_environments()  # the flfalcon/... ids, in a process that has not imported them
+
+    try:
+        threshold = gym.spec(experiment.env_id).reward_threshold
+    except gym.error.Error:
+        return None
+    return None if threshold is None else float(threshold)
+
+
 def eval_threshold(experiment: Experiment) -> float | None:
     """The return the evaluation's steps-to-threshold counts to: Gymnasium's
     ``reward_threshold`` of the environment, if it defines one."""
-    from flfalcon.experiments.classic import reward_threshold
-
     return reward_threshold(experiment)
 
 

@@ -391,11 +391,12 @@ class _SeedRun:
     def __init__(self, experiment: Experiment, system: SystemSpec, overrides, seed: int) -> None:
         import gymnasium as gym
 
-        import flfalcon  # noqa: F401 - registers the environments
+        from flfalcon.envs import register_environments
         from flfalcon.experiments.backends import _driven_env, _make_agent
         from flfalcon.experiments.greedy import evaluation_seed
         from flfalcon.experiments.seeds import run_seeds
 
+        register_environments()
         seeds = run_seeds(seed, 1)
         ev = experiment.evaluation
         self.env = gym.make(experiment.env_id, **experiment.env_kwargs)
@@ -804,8 +805,9 @@ def tune(
 def _prepare(experiment, system, space, out, sweep_seeds, sampler, pruner, seed, storage, name):
     import gymnasium as gym
 
-    import flfalcon  # noqa: F401
+    from flfalcon.envs import register_environments
 
+    register_environments()
     if system not in experiment.labels:
         raise ConfigError(
             f"unknown system {system!r}; this experiment has {', '.join(experiment.labels)}"
