@@ -597,7 +597,8 @@ def cmd_play(args) -> int:
     if gif and out.suffix.lower() != ".gif":  # before the episodes, not after
         raise UsageError(f"--out {out}: --render gif writes a GIF, give a .gif file name")
     try:
-        agent = agents.load_agent(model)
+        memory = {"max_memory": args.max_model_bytes} if args.max_model_bytes else {}
+        agent = agents.load_agent(model, **memory)
     except (ValueError, OSError) as e:
         raise UsageError(f"{model}: cannot load the model: {e}") from None
     env_id, kwargs, seed = _env_spec_of(agent, model, args)
@@ -956,6 +957,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--delay", type=_non_negative_float, default=0.0, help="seconds between text frames"
     )
     _add_max_steps(p)
+    p.add_argument(
+        "--max-model-bytes",
+        type=_positive_int,
+        metavar="N",
+        help="memory the model may take once loaded (default 1000000000, 1 GB)",
+    )
     p.set_defaults(func=cmd_play)
 
     p = sub.add_parser(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import gymnasium as gym
@@ -208,7 +209,13 @@ class QLearningAgent(Agent):
             row = (np.full(self.n_actions, c.initial_q), np.zeros(self.n_actions, dtype=bool))
             self.table[key] = row
         q, learned = row
-        q[action] += c.td_learning_rate * (reward + c.discount * next_max - q[action])
+        updated = q[action] + c.td_learning_rate * (reward + c.discount * next_max - q[action])
+        if not math.isfinite(updated):  # rewards near 1e308: inf would poison the table
+            raise ValueError(
+                f"Q-learning's value of action {action} overflowed to {updated} with reward "
+                f"{reward!r}; rescale the rewards (e.g. gymnasium.wrappers.TransformReward)"
+            )
+        q[action] = updated
         if c.epsilon_schedule == "steps":
             self._epsilon = max(self._epsilon - c.epsilon_decay, c.min_epsilon)
         if not learned[action]:

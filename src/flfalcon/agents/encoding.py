@@ -270,6 +270,22 @@ def _add_space(layout: _Layout, space, name: str, one_hot_groups, labels, bounds
     )
 
 
+def _empty_part(space, path: str = "") -> tuple[str, str] | None:
+    """The first part of ``space`` that holds no value, as ``(path, what)``: a Tuple or Dict of
+    no parts, or a Box of size 0 (path ``""`` for the space itself); None when there is none."""
+    if isinstance(space, gym.spaces.Tuple | gym.spaces.Dict):
+        if not space.spaces:
+            return path, f"an empty {type(space).__name__}"
+        keyed = isinstance(space, gym.spaces.Dict)
+        for key, part in space.spaces.items() if keyed else enumerate(space.spaces):
+            found = _empty_part(part, f"{path}.{key}" if keyed else f"{path}[{key}]")
+            if found is not None:
+                return found
+    elif isinstance(space, gym.spaces.Box) and space.low.size == 0:
+        return path, f"a Box of shape {space.shape}"
+    return None
+
+
 class ObservationEncoder:
     """Encode and check observations of one observation space (see the module docstring).
 
@@ -296,6 +312,23 @@ class ObservationEncoder:
         compiled: bool = True,
     ) -> None:
         self.space = observation_space
+        if bounds is not None and not isinstance(observation_space, gym.spaces.Box):
+            # Not silently ignored: only a Box is scaled (a Tuple's parts are not given any).
+            raise ValueError(
+                "observation_bounds scale a Box observation space only, got a "
+                f"{type(observation_space).__name__} space (flatten it first, e.g. with "
+                "gymnasium.wrappers.FlattenObservation, to bound its values)"
+            )
+        empty = _empty_part(observation_space)
+        if empty is not None:  # not numpy's "need at least one array to concatenate"
+            path, what = empty
+            raise ValueError(
+                f"the observation space {observation_space} is {what}: an agent needs at least "
+                "one value to observe"
+                if not path
+                else f"the observation space {observation_space} has {what} at "
+                f"{path.lstrip('.')}: every part needs at least one value"
+            )
         layout = _Layout()
         _add_space(layout, observation_space, "", one_hot_groups, labels, bounds)
         self.kind = type(observation_space).__name__.lower()

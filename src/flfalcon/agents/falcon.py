@@ -38,6 +38,12 @@ from flfalcon.agents.base import (
 )
 from flfalcon.agents.config import FalconConfig
 from flfalcon.agents.encoding import SEPARATION_CHECK_STEPS, ObservationEncoder, observation_key
+from flfalcon.agents.model_file import (
+    FALCON_INITIAL_NODES,
+    MAX_MODEL_MEMORY,
+    describe_bytes,
+    initial_network_bytes,
+)
 from flfalcon.agents.rewards import RewardScaler
 from flfalcon.art import UNCOMMITTED, FusionART
 from flfalcon.rules import (
@@ -71,6 +77,9 @@ _ENCODED_STATES = 8192
 _FROM_TD_ERROR, _FROM_ADVANTAGE = -1, -2
 # No array was looked up last: a sentinel no observation (None included) is.
 _NO_RECENT_STATE = (object(), None, None)
+#: The most a new network may allocate for its first nodes: what a model file may hold by
+#: default (1 GB), since a larger agent could not be loaded.
+MAX_INITIAL_NETWORK_BYTES = MAX_MODEL_MEMORY
 
 
 @dataclass(frozen=True)
@@ -160,6 +169,16 @@ class FalconAgent(Agent):
             compiled=c.search_kernel != "numpy",
         )
         self.observation_labels = observation_labels
+        inputs = self.encoder.size + self.n_actions + 2
+        needed = initial_network_bytes(inputs)
+        if needed > MAX_INITIAL_NETWORK_BYTES:  # not a MemoryError deep in numpy
+            raise ValueError(
+                f"a FALCON network of {inputs} inputs ({self.n_actions} actions, "
+                f"{self.encoder.size} state values) would take {describe_bytes(needed)} for "
+                f"its first {FALCON_INITIAL_NODES} nodes, above the cap of "
+                f"{describe_bytes(MAX_INITIAL_NETWORK_BYTES)}; use fewer actions or a smaller "
+                "observation"
+            )
         self.network = FusionART(
             (self.encoder.size, self.n_actions, 2),
             choice_parameters=c.choice_parameters,
@@ -197,7 +216,6 @@ class FalconAgent(Agent):
         self._q_norms = (1.0, 2.0)
         self._dca_norms = (float(self.n_actions), 1.0)
         self._cache: dict[tuple, tuple[np.ndarray, float, np.ndarray]] = {}
-        self._one_hot = np.eye(self.n_actions)
         # Template row of Q, the reward field's first value (the next row holds 1 - Q).
         self._reward_row = self.encoder.size + self.n_actions
         self._encoded: dict[tuple, tuple[np.ndarray, float]] = {}
@@ -698,7 +716,9 @@ class FalconAgent(Agent):
 
         # 5. LEARN: S, one-hot A, R = (Q, 1 - Q); choice over all fields; (ρ^1, ρ^2, ρ^3).
         reward_vector = np.array([q_new, 1.0 - q_new])
-        inputs = np.concatenate((x, self._one_hot[action], reward_vector))
+        action_vector = np.zeros(self.n_actions)
+        action_vector[action] = 1.0
+        inputs = np.concatenate((x, action_vector, reward_vector))
         reward_overlap = np.minimum(net.component(self._reward_row), q_new)
         reward_overlap += np.minimum(net.component(self._reward_row + 1), 1.0 - q_new)
         learn_vigilance = commit_tolerant_vigilance(

@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import io
 import json
+import math
 import os
+import warnings
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,6 +45,87 @@ MAX_HEADER_BYTES = 16 * 10**6
 
 class ModelFileError(ValueError):
     """A model file is unreadable, of another format or version, or inconsistent."""
+
+
+class LargeModelWarning(UserWarning):
+    """A model was saved that takes more memory to load than :data:`MAX_MODEL_MEMORY`."""
+
+
+# How a user raises the cap, named in the messages.
+_RAISE_FLAG = "flfalcon play --max-model-bytes N"
+#: What a Q-table entry costs in memory besides its arrays' bytes: the dict slot, the key
+#: bytes object, the two row arrays and their tuple (measured on CPython 3.11: ~450 bytes).
+Q_ENTRY_OVERHEAD = 512
+
+
+#: What the observation encoder keeps per encoded value, for every kind of agent: bounds, a
+#: one-hot flag and a label (tracemalloc: 190 to 700 bytes for Box, Discrete and MultiBinary).
+_ENCODER_BYTES_PER_VALUE = 1024
+#: What an agent keeps per action besides its arrays' rows: masks and action lists (9 bytes).
+_BYTES_PER_ACTION = 16
+
+
+def encoded_values(space: gym.spaces.Space) -> int:
+    """Values the encoder makes of ``space``, counted from the space alone (nothing is built).
+
+    A Box value is one, a Discrete(n) or a MultiDiscrete component of n values is n, a
+    MultiBinary bit is two; a Tuple or Dict adds its parts. An exact Python integer, however
+    large the counts.
+    """
+    if isinstance(space, gym.spaces.Discrete):
+        return int(space.n)
+    if isinstance(space, gym.spaces.MultiDiscrete):
+        return sum(int(n) for n in np.asarray(space.nvec).ravel())
+    if isinstance(space, gym.spaces.MultiBinary):
+        return 2 * math.prod(int(n) for n in np.atleast_1d(space.n))
+    if isinstance(space, gym.spaces.Box):
+        return math.prod(int(n) for n in space.shape)
+    if isinstance(space, gym.spaces.Tuple | gym.spaces.Dict):
+        parts = space.spaces.values() if isinstance(space, gym.spaces.Dict) else space.spaces
+        return sum(encoded_values(part) for part in parts)
+    return 0  # the encoder names what it cannot read
+
+
+#: Node slots a FALCON network allocates when it is made (FusionART's ``initial_capacity``).
+FALCON_INITIAL_NODES = 64
+
+
+def initial_network_bytes(input_size: int) -> int:
+    """What a FALCON network of ``input_size`` inputs allocates when made: templates and
+    scratch, :data:`FALCON_INITIAL_NODES` node slots of 8-byte floats each."""
+    return 2 * input_size * FALCON_INITIAL_NODES * 8
+
+
+def memory_to_build(kind: Any, observation_space: gym.spaces.Space, n_actions: int):
+    """``(bytes, what)``: the memory an agent of ``kind`` takes when built, before it learns.
+
+    Every kind of agent encodes its observations (to check them), at about
+    :data:`_ENCODER_BYTES_PER_VALUE` an encoded value. A FALCON network also allocates
+    :func:`initial_network_bytes` for an input of at most twice the encoded values (complement
+    coding), plus the actions and the two reward components.
+    """
+    values = encoded_values(observation_space)
+    estimate = values * _ENCODER_BYTES_PER_VALUE + n_actions * _BYTES_PER_ACTION
+    what = f"an observation space of {values} encoded values and {n_actions} actions"
+    if kind == "falcon":
+        input_size = 2 * values + n_actions + 2
+        estimate += initial_network_bytes(input_size)
+        what = f"a network of {input_size} inputs ({n_actions} actions)"
+    return estimate, what
+
+
+def memory_to_load(kind: Any, nbytes: dict[str, int], states: int = 0) -> int:
+    """The memory :func:`flfalcon.load_agent` counts for a model's arrays before reading them.
+
+    A FALCON model's arrays twice (the file's, then the network's copy); a Q table's arrays and
+    :data:`Q_ENTRY_OVERHEAD` for each of its ``states``; the arrays themselves otherwise.
+    """
+    total = sum(nbytes.values())
+    if kind == "falcon":
+        return 2 * total
+    if kind == "q-learning":
+        return total + states * Q_ENTRY_OVERHEAD
+    return total
 
 
 class _PickledEntry(Exception):
@@ -80,14 +163,32 @@ def space_to_json(space: gym.spaces.Space) -> dict[str, Any]:
     if isinstance(space, gym.spaces.Discrete):
         return {"type": "Discrete", "n": int(space.n), "start": int(space.start)}
     if isinstance(space, gym.spaces.Box):
+        # Integer bounds as integers: a float has 53 bits, and int64's max rounds up to 2**63.
+        kind = float if space.dtype.kind == "f" else None
         return {
             "type": "Box",
-            "low": np.asarray(space.low, dtype=float).ravel().tolist(),
-            "high": np.asarray(space.high, dtype=float).ravel().tolist(),
+            "low": np.asarray(space.low, dtype=kind).ravel().tolist(),
+            "high": np.asarray(space.high, dtype=kind).ravel().tolist(),
             "shape": list(space.shape),
             "dtype": str(space.dtype),
         }
     raise ValueError(f"cannot save an agent for a {type(space).__name__} space")
+
+
+def _box_bound(values: Any, dtype: np.dtype) -> np.ndarray:
+    """A Box bound as saved, in its dtype: exactly, for integers saved as integers.
+
+    Files of integer Boxes written before their bounds were saved as integers hold floats, and
+    int64's extremes became +-2**63: such a value is taken to the dtype's own extreme.
+    """
+    if dtype.kind not in "iu" or not isinstance(values, list):
+        return np.asarray(values, dtype=dtype)
+    info = np.iinfo(dtype)
+    exact = [
+        int(min(max(v, info.min), info.max)) if type(v) is float and math.isfinite(v) else v
+        for v in values
+    ]
+    return np.asarray(exact, dtype=dtype)
 
 
 #: Parts a Tuple or Dict observation space of a model file may have, in all (a bound on work).
@@ -107,8 +208,8 @@ def space_from_json(data: dict[str, Any], _budget: list[int] | None = None) -> g
         dtype = np.dtype(data["dtype"])
         if dtype.kind not in "biuf":
             raise ValueError(f"observation space dtype {dtype} is not numeric")
-        low = np.asarray(data["low"], dtype=dtype).reshape(shape)
-        high = np.asarray(data["high"], dtype=dtype).reshape(shape)
+        low = _box_bound(data["low"], dtype).reshape(shape)
+        high = _box_bound(data["high"], dtype).reshape(shape)
         return gym.spaces.Box(low, high, shape, dtype=dtype)
     if kind == "MultiDiscrete":
         return gym.spaces.MultiDiscrete(
@@ -236,6 +337,22 @@ def write_model(path: str | os.PathLike, header: dict[str, Any], arrays: dict) -
     np.savez(buffer, header=encoded, **arrays)
     # A full disk or a missing folder raises an OSError naming the file; an older model is kept.
     atomic_write(path, buffer.getvalue(), make_parents=False)
+    states = arrays["state_keys"].shape[0] if "state_keys" in arrays else 0
+    nbytes = {name: np.asarray(array).nbytes for name, array in arrays.items()}
+    with zipfile.ZipFile(buffer) as archive:  # load_agent caps the entries' total size too
+        entries = sum(info.file_size for info in archive.infolist())
+    built, _ = memory_to_build(
+        header.get("kind"), space_from_json(header["observation_space"]), header["n_actions"]
+    )
+    needed = max(memory_to_load(header.get("kind"), nbytes, states), entries, built)
+    if needed > MAX_MODEL_MEMORY:  # read at each call: the cap load_agent has by default
+        warnings.warn(
+            f"{str(path)!r} takes about {describe_bytes(needed)} to load, above the default cap "
+            f"of {describe_bytes(MAX_MODEL_MEMORY)}: load it with load_agent(path, "
+            f"max_memory=...) or {_RAISE_FLAG}",
+            LargeModelWarning,
+            stacklevel=3,
+        )
     return path
 
 
@@ -304,7 +421,7 @@ class ModelArchive:
             raise ModelFileError(
                 f"{str(self.path)!r}: {what} would take about {describe_bytes(estimate)} in "
                 f"memory, above the cap of {describe_bytes(max_memory)} (load_agent(path, "
-                "max_memory=...) raises it)"
+                f"max_memory=...) or {_RAISE_FLAG} raises it)"
             )
 
     def read(self, names: tuple[str, ...]) -> dict[str, np.ndarray]:
@@ -361,12 +478,17 @@ def _check_archive(path: Path, max_memory: int) -> tuple[dict[str, DeclaredArray
                 raise ModelFileError(
                     f"{str(path)!r}: its entry {info.filename} declares "
                     f"{describe_bytes(info.file_size)}, above the cap of {describe_bytes(limit)}"
-                    + ("" if limit == MAX_HEADER_BYTES else " (load_agent(path, max_memory=...))")
+                    + (
+                        ""
+                        if limit == MAX_HEADER_BYTES
+                        else f" (load_agent(path, max_memory=...) or {_RAISE_FLAG})"
+                    )
                 )
         if total > max_memory:
             raise ModelFileError(
                 f"{str(path)!r}: its entries declare {describe_bytes(total)} in all, above the "
-                f"cap of {describe_bytes(max_memory)} (load_agent(path, max_memory=...))"
+                f"cap of {describe_bytes(max_memory)} (load_agent(path, max_memory=...) or "
+                f"{_RAISE_FLAG})"
             )
         # Every member's CRC (streamed, bounded by the sizes above): numpy reads only the bytes
         # its .npy header asks for, so a flipped header length would otherwise give shifted

@@ -33,6 +33,8 @@ from flfalcon.agents.model_file import (
     ModelFileError,
     _short,
     check_env_spec,
+    memory_to_build,
+    memory_to_load,
     open_model,
     space_from_json,
 )
@@ -123,11 +125,6 @@ def _check_header(header: dict[str, Any]) -> None:
     check_env_spec(header.get("env_spec"))
 
 
-#: What a Q-table entry costs in memory besides its arrays' bytes: the dict slot, the key
-#: bytes object, the two row arrays and their tuple (measured on CPython 3.11: ~450 bytes).
-_Q_ENTRY_OVERHEAD = 512
-
-
 def _build(archive: ModelArchive, max_memory: int) -> Agent:
     header, path = archive.header, archive.path
     kind = header.get("kind")
@@ -135,8 +132,8 @@ def _build(archive: ModelArchive, max_memory: int) -> Agent:
     observation_space = space_from_json(header["observation_space"])
     action_space = gym.spaces.Discrete(header["n_actions"], start=header.get("action_start", 0))
     seed = header["seed"]
+    _check_agent_size(kind, observation_space, header["n_actions"], archive, max_memory)
     if kind == "falcon":
-        _check_network_size(observation_space, header["n_actions"], archive, max_memory)
         config = FalconConfig.from_dict(header["config"])
         labels = header.get("observation_labels")
         size = int(np.prod(observation_space.shape)) if observation_space.shape else None
@@ -174,9 +171,8 @@ def _build(archive: ModelArchive, max_memory: int) -> Agent:
                     f"templates need ({n},)"
                 )
         # The file's arrays, then the network's own copy of them.
-        archive.check_memory(
-            2 * sum(declared[name].nbytes for name in names), max_memory, f"{n} nodes"
-        )
+        nbytes = {name: declared[name].nbytes for name in names}
+        archive.check_memory(memory_to_load(kind, nbytes), max_memory, f"{n} nodes")
         arrays = archive.read(names)
         if np.any(np.asarray(arrays["confidence"]) > 1.0):  # NaN is refused by set_state
             raise ModelFileError(f"{str(path)!r}: node confidences must lie in [0, 1]")
@@ -212,8 +208,10 @@ def _build(archive: ModelArchive, max_memory: int) -> Agent:
             agent.n_actions,
         ):
             raise ModelFileError(f"{str(path)!r}: Q table arrays have inconsistent shapes")
-        estimate = sum(declared[name].nbytes for name in names) + n * _Q_ENTRY_OVERHEAD
-        archive.check_memory(estimate, max_memory, f"a Q table of {n} states")
+        nbytes = {name: declared[name].nbytes for name in names}
+        archive.check_memory(
+            memory_to_load(kind, nbytes, n), max_memory, f"a Q table of {n} states"
+        )
         arrays = archive.read(names)
         keys, q, learned = arrays["state_keys"], arrays["q_values"], arrays["learned"]
         if q.dtype.kind not in "iuf" or learned.dtype != bool:
@@ -255,7 +253,34 @@ def _restore_running_bounds(agent: FalconAgent, state: Any) -> None:
         raise ValueError(
             f"header entry 'running_bounds' must be {{low, high, seen}}, got {_short(state)}"
         )
+    _check_running_bounds(state, encoder.running.size, encoder.running_bounds_steps)
     encoder.set_bounds_state(state)
+
+
+def _check_running_bounds(state: dict[str, Any], size: int, steps: int) -> None:
+    """Bounds the encoder could have reached: before any value, none (+inf, -inf); after, the
+    range of finite values seen, low <= high, grown over at most ``steps`` encodings."""
+    low, high, seen = state["low"], state["high"], state["seen"]
+    numbers = all(
+        isinstance(part, list) and len(part) == size and all(type(v) in (int, float) for v in part)
+        for part in (low, high)
+    )
+    if not numbers or type(seen) is not int or not 0 <= seen <= steps:
+        raise ValueError(
+            f"header entry 'running_bounds' must hold {size} lows, {size} highs and a count "
+            f"from 0 to running_bounds_steps = {steps}, got {_short(state)}"
+        )
+    if seen == 0:
+        ok = all(v == math.inf for v in low) and all(v == -math.inf for v in high)
+    else:
+        ok = all(
+            math.isfinite(a) and math.isfinite(b) and a <= b for a, b in zip(low, high, strict=True)
+        )
+    if not ok:
+        raise ValueError(
+            f"header entry 'running_bounds' has bounds no encoder reaches after {seen} "
+            f"observations (NaN, inf or low > high): {_short(state)}"
+        )
 
 
 def _restore_reward_range(agent: FalconAgent, state: Any) -> None:
@@ -281,25 +306,16 @@ def _restore_reward_range(agent: FalconAgent, state: Any) -> None:
     agent._follow_reward_map()
 
 
-def _check_network_size(
-    observation_space: gym.spaces.Space, n_actions: int, archive: ModelArchive, max_memory: int
+def _check_agent_size(
+    kind: Any,
+    observation_space: gym.spaces.Space,
+    n_actions: int,
+    archive: ModelArchive,
+    max_memory: int,
 ) -> None:
-    """The header's own counts, before a network is built: its arrays must fit the cap too.
-
-    A network allocates ``2 x input size x 64`` floats up front (templates and scratch, 64 node
-    slots); the input size is at most twice the flattened observation (complement coding),
-    plus the actions and the two reward components.
-    """
-    input_size = 2 * gym.spaces.flatdim(observation_space) + n_actions + 2
-    archive.check_memory(
-        2 * input_size * FALCON_INITIAL_NODES * 8,
-        max_memory,
-        f"a network of {input_size} inputs ({n_actions} actions)",
-    )
-
-
-#: Node slots a FALCON network allocates when it is made (FusionART's ``initial_capacity``).
-FALCON_INITIAL_NODES = 64
+    """The header's own counts, before any agent is built: what they size must fit the cap."""
+    estimate, what = memory_to_build(kind, observation_space, n_actions)
+    archive.check_memory(estimate, max_memory, what)
 
 
 def _check_ages(age: np.ndarray, header: dict[str, Any], config: FalconConfig, path: Path) -> None:

@@ -91,6 +91,14 @@ def reward_map(reward_low: float, reward_high: float, discount: float) -> Reward
     if high == low:  # every reward is 0: any positive scale keeps the order
         high = 1.0
     scale = (1.0 - discount) / (high - low)
+    # A span that overflows (1e308 - -1e308) scales every reward to 0, so nothing is learned; a
+    # subnormal one (1e-320) makes the scale inf: both are refused, not learned from.
+    if not (math.isfinite(scale) and scale > 0.0 and math.isfinite(scale * high - scale * low)):
+        raise ValueError(
+            f"the reward range [{low!r}, {high!r}] has no usable map: its scale "
+            f"(1 - discount) / (high - low) is {scale!r}, not a positive finite number; "
+            "rescale the rewards (e.g. gymnasium.wrappers.TransformReward)"
+        )
     return RewardMap(scale, -scale * low, low, high)
 
 
