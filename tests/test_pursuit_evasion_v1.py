@@ -11,6 +11,7 @@ The rules shared with v0 are worked out by v0's tests' reference functions, impo
 from __future__ import annotations
 
 import json
+import tracemalloc
 import warnings
 from collections import Counter
 
@@ -575,6 +576,41 @@ def test_legal_starts_are_exactly_the_reference_rule():
     env.reset(seed=0)
     assert sorted(env.legal_starts) == sorted(reference_legal_starts())
     assert len(env.legal_starts) == 37_446
+
+
+@pytest.mark.parametrize(
+    ("size", "areas", "min_range"),
+    [
+        (6, ((0, 0, 2, 2), (4, 3, 2, 3)), 1),
+        (9, ((1, 5, 3, 2), (6, 0, 2, 4)), 3),
+        (12, ((0, 9, 3, 3), (9, 0, 3, 3)), 6),
+    ],
+)
+def test_the_legal_starts_of_any_arena_are_counted_and_drawn_by_the_reference_rule(
+    size, areas, min_range
+):
+    # Counted per Blue cell without listing the pairs; drawn as the pairs listed in order.
+    env = PursuitEvasionV1Env(size=size, safe_areas=areas, min_start_range=min_range)
+    env.reset(seed=0)
+    pairs = reference_legal_starts(size, areas, min_range)
+    assert env.legal_starts == pairs  # Blue's cell (row by row), then Red's
+    assert int(env._start_offsets[-1]) == len(pairs)
+    n = len(pairs)
+    for seed in range(20):
+        env.reset(seed=seed)
+        i = int(np.random.default_rng(seed).integers(n))  # the draw reset makes
+        assert (env.blue, env.red) == pairs[i]
+
+
+def test_building_a_64_cell_arena_does_not_list_its_pairs_of_cells():
+    # A (cells outside)^2 table of pairs: 1.3 GB peak at size 64, more than 6 GB at 96.
+    tracemalloc.start()
+    try:
+        PursuitEvasionV1Env(size=64).reset(seed=0)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 100e6
 
 
 def test_random_starts_are_legal_and_spread_over_the_legal_starts():

@@ -333,8 +333,12 @@ class PursuitEvasionV1Env(PursuitEvasionEnv):
     @property
     def legal_starts(self) -> list[tuple[tuple[int, int], tuple[int, int]]]:
         """Every legal start ``(blue, red)`` on the safe areas in use, as ``(x, y)`` cells."""
-        xy = self._xy
-        return [(xy[b], xy[r]) for b, r in zip(self._start_blue, self._start_red, strict=True)]
+        xy, outside = self._xy, self._start_cells.tolist()
+        return [
+            (xy[outside[b]], xy[r])
+            for b in range(len(outside))
+            for r in self._start_partners(b, blue=True).tolist()
+        ]
 
     @property
     def attribute_cardinalities(self) -> dict[str, int]:
@@ -358,22 +362,25 @@ class PursuitEvasionV1Env(PursuitEvasionEnv):
 
     _LAYOUT_TABLES = (
         *v0.PursuitEvasionEnv._LAYOUT_TABLES,
-        "_start_blue",
-        "_start_red",
+        "_start_cells",
+        "_start_xy",
+        "_start_ranges",
+        "_start_index",
+        "_start_offsets",
         "_blue_components",
     )
 
     def _build_layout(self) -> None:
         super()._build_layout()
-        # The legal starts of this layout, ordered by Blue's cell, then Red's.
-        xy = np.array(self._xy)
-        outside = np.array(self._outside)
-        ranges = np.array(self._shelter_range)[:, outside]  # (2, cells outside)
-        spread = np.abs(xy[outside][:, None, :] - xy[outside][None, :, :]).max(axis=2)
-        blue_leads = (ranges[:, :, None] < ranges[:, None, :]).any(axis=0)
-        blue_index, red_index = np.nonzero((spread >= self.min_start_range) & blue_leads)
-        self._start_blue = outside[blue_index].tolist()
-        self._start_red = outside[red_index].tolist()
+        # The legal starts of this layout, ordered by Blue's cell, then Red's: kept as each
+        # Blue cell's first index into that order, and each cell's partners computed when
+        # needed, so that memory grows as the cells, not as their pairs (size^4).
+        outside = self._start_cells = np.array(self._outside)
+        self._start_xy = np.array(self._xy)[outside]  # (cells outside, 2)
+        self._start_ranges = np.array(self._shelter_range)[:, outside]  # (2, cells outside)
+        self._start_index = np.full(self.size * self.size, -1)  # cell -> index among outside
+        self._start_index[outside] = np.arange(outside.size)
+        self._start_offsets = np.concatenate(([0], np.cumsum(self._count_partners())))
         # Per cell: the components that depend on Blue's cell alone (the shelter bearings and
         # ranges), the rest 0.0; _observation starts from a copy.
         self._blue_components = []
@@ -386,19 +393,68 @@ class PursuitEvasionV1Env(PursuitEvasionEnv):
                 )
             self._blue_components.append(values)
 
+    def _count_partners(self) -> np.ndarray:
+        """How many Red cells make a legal start with each Blue cell outside, without pairs.
+
+        Red is a partner when it is far (range >= ``min_start_range``) and Blue leads: not
+        (Red's ranges to both areas <= Blue's). So the count is the far cells less the far ones
+        Blue does not lead: all cells outside by their two ranges (a cumulative table), less the
+        near ones, counted over the window of offsets below ``min_start_range``.
+        """
+        size, m = self.size, self.min_start_range
+        cells = self._start_cells
+        is_outside = np.zeros(size * size, dtype=bool)
+        is_outside[cells] = True
+        is_outside = is_outside.reshape(size, size)  # [y, x]: cell = y * size + x
+        r0, r1 = (np.array(r).reshape(size, size) for r in self._shelter_range)
+        table = np.zeros((r0.max() + 1, r1.max() + 1), dtype=np.int64)
+        np.add.at(table, (r0[is_outside], r1[is_outside]), 1)
+        not_led = table.cumsum(axis=0).cumsum(axis=1)[r0, r1]  # cells with both ranges <= mine
+        near = np.zeros((size, size), dtype=np.int64)
+        near_not_led = np.zeros((size, size), dtype=np.int64)
+        for dy in range(1 - m, m):
+            for dx in range(1 - m, m):
+                here = (
+                    slice(max(0, -dy), size - max(0, dy)),
+                    slice(max(0, -dx), size - max(0, dx)),
+                )
+                there = (
+                    slice(max(0, dy), size - max(0, -dy)),
+                    slice(max(0, dx), size - max(0, -dx)),
+                )
+                neighbour = is_outside[there]
+                near[here] += neighbour
+                near_not_led[here] += neighbour & (r0[there] <= r0[here]) & (r1[there] <= r1[here])
+        partners = (cells.size - near) - (not_led - near_not_led)
+        return partners.ravel()[cells]
+
+    def _start_mask(self, indices: np.ndarray, blue: bool) -> np.ndarray:
+        """``(len(indices), cells outside)``: which cells make a legal start with each of
+        ``indices`` (indices among the cells outside), as Blue's partners when ``blue``, else
+        as Red's. Range >= ``min_start_range``, and Blue strictly nearer to a safe area."""
+        xy, ranges = self._start_xy, self._start_ranges
+        spread = np.abs(xy[indices][:, None, :] - xy[None, :, :]).max(axis=2)
+        given = ranges[:, indices, None]
+        leads = (given < ranges[:, None, :]) if blue else (ranges[:, None, :] < given)
+        return (spread >= self.min_start_range) & leads.any(axis=0)
+
+    def _start_partners(self, index: int, blue: bool) -> np.ndarray:
+        """The cells (in order) that make a legal start with the ``index``-th cell outside."""
+        mask = self._start_mask(np.array([index]), blue)[0]
+        return self._start_cells[np.flatnonzero(mask)]
+
     def _draw_starts(self, blue: int | None, red: int | None) -> tuple[int, int]:
         """A legal start drawn uniformly; a given cell restricts it to the starts that hold it."""
         if blue is not None and red is not None:
             return blue, red
         if blue is None and red is None:
-            i = int(self.np_random.integers(len(self._start_blue)))
-            return self._start_blue[i], self._start_red[i]
-        given, name, mine, theirs = (
-            (blue, "blue", self._start_blue, self._start_red)
-            if red is None
-            else (red, "red", self._start_red, self._start_blue)
-        )
-        partners = [other for cell, other in zip(mine, theirs, strict=True) if cell == given]
+            i = int(self.np_random.integers(int(self._start_offsets[-1])))
+            index = int(np.searchsorted(self._start_offsets, i, side="right")) - 1
+            red = self._start_partners(index, blue=True)[i - self._start_offsets[index]]
+            return int(self._start_cells[index]), int(red)
+        given, name = (blue, "blue") if red is None else (red, "red")
+        index = int(self._start_index[given])
+        partners = [] if index < 0 else self._start_partners(index, blue=red is None).tolist()
         if not partners:
             raise ValueError(
                 f"no legal start holds {name} {self._xy[given]}: no cell outside the safe "
