@@ -66,7 +66,8 @@ def backup(V, nxt, area, redmove):
 def start_weights(env, area):
     """The start pairs (b, r) and each one's probability under the env's start rule."""
     if isinstance(env, PursuitEvasionV1Env):  # one legal start drawn uniformly
-        starts = list(zip(env._start_blue, env._start_red, strict=True))
+        size = env.size  # cell = y * size + x
+        starts = [(by * size + bx, ry * size + rx) for (bx, by), (rx, ry) in env.legal_starts]
         return starts, np.full(len(starts), 1 / len(starts))
     n = env.size * env.size
     starts = [
