@@ -341,9 +341,11 @@ def write_model(path: str | os.PathLike, header: dict[str, Any], arrays: dict) -
     nbytes = {name: np.asarray(array).nbytes for name, array in arrays.items()}
     with zipfile.ZipFile(buffer) as archive:  # load_agent caps the entries' total size too
         entries = sum(info.file_size for info in archive.infolist())
-    built, _ = memory_to_build(
-        header.get("kind"), space_from_json(header["observation_space"]), header["n_actions"]
-    )
+    try:
+        space = space_from_json(header["observation_space"])
+        built, _ = memory_to_build(header.get("kind"), space, header["n_actions"])
+    except (KeyError, TypeError, ValueError):  # load_agent names what is wrong
+        built = 0
     needed = max(memory_to_load(header.get("kind"), nbytes, states), entries, built)
     if needed > MAX_MODEL_MEMORY:  # read at each call: the cap load_agent has by default
         warnings.warn(
