@@ -136,6 +136,24 @@ def _docstring_to_rst(app, what, name, obj, options, lines) -> None:
     lines[:] = _markdown_sections(lines)
 
 
+_ATTRIBUTE_TEXT: dict[str, list[str]] = {}
+
+
+def _keep_attribute_text(app, what, name, obj, options, lines) -> None:
+    """napoleon reads an attribute docstring's first line as ``type: description``; ours are
+    plain descriptions that may hold a colon ("ρ¹, the state vigilance, in [0, 1]: ..."). Keep
+    an attribute's text before napoleon runs, and put it back after it."""
+    if what == "attribute":
+        _ATTRIBUTE_TEXT[name] = list(lines)
+
+
+def _restore_attribute_text(app, what, name, obj, options, lines) -> None:
+    if what == "attribute" and name in _ATTRIBUTE_TEXT:
+        lines[:] = _markdown_sections(_ATTRIBUTE_TEXT.pop(name))
+
+
 def setup(app):
     app.connect("builder-inited", _draw_concept_figures)
+    app.connect("autodoc-process-docstring", _keep_attribute_text, priority=100)
     app.connect("autodoc-process-docstring", _docstring_to_rst)
+    app.connect("autodoc-process-docstring", _restore_attribute_text, priority=900)
