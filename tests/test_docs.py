@@ -242,3 +242,18 @@ def test_the_executed_pages_leave_no_files_beside_them():
         if p.suffix != ".md"
     ]
     assert not stray, f"files beside the executed pages: {stray}"
+
+
+def test_every_page_is_in_the_site_s_table_of_contents():
+    """A page outside every toctree fails the site build (-W): name it in docs/index.md."""
+    index = (DOCS / "index.md").read_text(encoding="utf-8")
+    entries = set()
+    for block in re.findall(r"```\{toctree\}\n(.*?)```", index, re.S):
+        entries |= {line.strip() for line in block.splitlines() if line.strip()[:1].isalnum()}
+    pages = {
+        str(p.relative_to(DOCS).with_suffix(""))
+        for p in DOCS.rglob("*.md")
+        if not {"figures", "results", "experiments", "_build", "api"}
+        & set(p.relative_to(DOCS).parts)
+    } - {"index"}
+    assert not pages - entries, f"pages no toctree lists: {sorted(pages - entries)}"
