@@ -70,6 +70,21 @@ _non_negative_int = _number_type(int, lambda v: v >= 0, "a non-negative integer"
 _positive_float = _number_type(float, lambda v: 0 < v < math.inf, "a positive number")
 
 
+#: The slowest GIF ``play`` writes: a GIF frame time is a 16-bit count of 1/100 s (655.35 s at
+#: most), and the last frame of an episode is held 4 frame times.
+MIN_GIF_FPS = 0.01
+
+
+def _gif_fps(text: str) -> float:
+    value = _positive_float(text)
+    if value < MIN_GIF_FPS:
+        raise argparse.ArgumentTypeError(
+            f"expected at least {MIN_GIF_FPS} frames per second (a GIF holds a frame for 655 s "
+            f"at most), got {text!r}"
+        )
+    return value
+
+
 def _non_negative_float(text: str) -> float:
     try:
         value = float(text)
@@ -159,6 +174,11 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="accept more than 10,000 runs per system (refused otherwise, as a likely typo)",
     )
+    g.add_argument(
+        "--allow-many-trials",
+        action="store_true",
+        help="accept more than 10,000,000 trials per run (refused otherwise, as a likely typo)",
+    )
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -189,6 +209,7 @@ def _run(experiment_path: Path, source: str, args) -> int:
         progress=not args.no_progress,
         source=source,
         allow_many_runs=args.allow_many_runs,
+        allow_many_trials=args.allow_many_trials,
     )
     print(
         f"done: {report.total} runs ({report.completed} new, {report.skipped} resumed) in "
@@ -213,32 +234,57 @@ def cmd_reproduce(args) -> int:
 
 
 def _run_classic(args) -> int:
-    """The classic suite: each shipped presets/classic/*.toml into DIR/<name>, then the table."""
+    """The classic suite: each shipped presets/classic/*.toml into DIR/<name>, then the table.
+
+    Everything is checked before the first run: ``--agents`` must name systems of the suite,
+    and every environment and system must build (a missing extra such as minigrid fails here,
+    not after the other environments have run).
+    """
     from flfalcon.experiments.classic import classic_experiments, write_classic_summary
+    from flfalcon.experiments.config import ConfigError
+    from flfalcon.experiments.runner import validate_experiment
 
     out = (
         Path(args.out)
         if args.out
         else Path("results") / ("classic" + ("-quick" if args.quick else ""))
     )
-    experiments = []
-    for path, experiment in classic_experiments():
-        sub_args = argparse.Namespace(**{**vars(args), "out": str(out / experiment.name)})
-        if args.agents is not None:  # only the systems an environment has
-            wanted = [a.strip() for a in args.agents.split(",") if a.strip()]
-            sub_args.agents = ",".join(a for a in wanted if a in experiment.labels) or None
-            if sub_args.agents is None:
-                continue
-        _run(path, f"flfalcon:classic/{path.name}", sub_args)
-        experiments.append(
-            experiment.with_changes(
-                runs=args.runs,
-                trials=args.trials,
-                seed=args.seed,
-                quick=args.quick,
-                systems=sub_args.agents.split(",") if sub_args.agents else None,
+    suite = classic_experiments()
+    wanted = None
+    if args.agents is not None:
+        wanted = [a.strip() for a in args.agents.split(",") if a.strip()]
+        known = list(dict.fromkeys(label for _, e in suite for label in e.labels))
+        unknown = [a for a in wanted if a not in known]
+        if unknown:
+            raise UsageError(
+                f"unknown system {', '.join(map(repr, unknown))} in --agents; the classic suite "
+                f"has {', '.join(known)}"
             )
+        if not wanted:
+            raise UsageError("--agents names no system")
+    planned = []
+    for path, experiment in suite:
+        agents = None
+        if wanted is not None:  # only the systems an environment has
+            agents = [a for a in wanted if a in experiment.labels]
+            if not agents:
+                continue
+        changed = experiment.with_changes(
+            runs=args.runs, trials=args.trials, seed=args.seed, quick=args.quick, systems=agents
         )
+        try:
+            validate_experiment(changed)
+        except ConfigError as e:
+            raise ConfigError(f"classic/{path.name}: {e} (nothing was run)") from None
+        planned.append((path, changed, agents))
+    experiments = []
+    for path, changed, agents in planned:
+        sub_args = argparse.Namespace(
+            **{**vars(args), "out": str(out / changed.name)},
+        )
+        sub_args.agents = ",".join(agents) if agents else None
+        _run(path, f"flfalcon:classic/{path.name}", sub_args)
+        experiments.append(changed)
     csv_path, md_path, figures = write_classic_summary(out, experiments)
     print(md_path.read_text(encoding="utf-8"))
     print(f"summary: {csv_path}, {md_path}", file=sys.stderr)
@@ -587,7 +633,8 @@ class _GifStream:
 
 def cmd_play(args) -> int:
     import flfalcon.agents as agents
-    from flfalcon.files import atomic_stream
+    from flfalcon.experiments.runner import _stopping_on_termination
+    from flfalcon.files import atomic_stream, remove_orphaned_temporaries
 
     model = Path(args.model)
     if not model.exists():
@@ -620,8 +667,14 @@ def cmd_play(args) -> int:
             f"{env.action_space}"
         )
     cap = _play_step_cap(env, args)
+    if out is not None:  # what a play killed while writing here (SIGKILL) left behind
+        remove_orphaned_temporaries(out)
     with contextlib.ExitStack() as stack:
         stack.callback(env.close)
+        # SIGTERM and SIGHUP stop the play as Ctrl-C does, removing the temporary file. Set
+        # before the first render: pygame's SDL otherwise takes SIGTERM for a window's "quit"
+        # event, which an rgb_array render never reads, so the play went on.
+        stack.enter_context(_stopping_on_termination())
         # Frames and text go to the file as they come (through a temporary file, so a failed
         # play leaves none): memory stays the same however many episodes are played.
         handle = stack.enter_context(atomic_stream(out)) if out is not None else None
@@ -951,7 +1004,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env-kwargs", action="append", metavar="KW", help="as for train")
     p.add_argument("--seed", type=_non_negative_int, help="first reset's seed (default: training)")
     p.add_argument(
-        "--fps", type=_positive_float, default=4.0, help="GIF frames per second (default 4)"
+        "--fps", type=_gif_fps, default=4.0, help="GIF frames per second (default 4, at least 0.01)"
     )
     p.add_argument(
         "--delay", type=_non_negative_float, default=0.0, help="seconds between text frames"
@@ -1065,9 +1118,10 @@ def _main(argv: list[str] | None) -> int:
     except RunFailed as e:
         print(f"flfalcon {args.command}: a run failed: {e}", file=sys.stderr)
         return EXIT_FAILED
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:  # Ctrl-C, or SIGTERM / SIGHUP (which carry their number)
         print("\ninterrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        signum = getattr(e, "signum", None)
+        return 128 + signum if signum else EXIT_INTERRUPTED
     except BrokenPipeError:  # e.g. `flfalcon agents | head`: the reader left; not an error
         import os
 
@@ -1075,6 +1129,12 @@ def _main(argv: list[str] | None) -> int:
         return EXIT_OK
     except OSError as e:  # a full disk, a missing folder: one line naming the file
         import errno
+
+        from flfalcon.files import LinkRefused
+
+        if isinstance(e, LinkRefused):  # a link planted in --out: the user's setup, exit 2
+            print(f"flfalcon {args.command}: error: {e.filename}: {e.strerror}", file=sys.stderr)
+            return EXIT_USAGE
 
         where = f"{e.filename}: " if e.filename else ""
         reason = (e.strerror or str(e)).lower()

@@ -11,6 +11,13 @@ What it does, and why:
   which the step count reaches N has ended (a callback watches every step and stops SB3 there),
   as for every other agent; each finished episode is recorded as a
   :class:`~flfalcon.agents.base.TrialRecord`.
+- **The same step cap.** An environment with no time limit of its own (CliffWalking) gets
+  :data:`~flfalcon.agents.base.DEFAULT_MAX_TRIAL_STEPS`, or ``learn``'s ``max_trial_steps``,
+  as in :meth:`Agent.learn`: the episode is truncated there, a timeout.
+- **Checked before anything is allocated.** Sizes (``buffer_size``, ``n_steps``,
+  ``net_arch``...) must be positive integers, ``normalize`` a boolean, and the replay or
+  rollout buffer and the networks must fit in this machine's memory; anything SB3 itself then
+  refuses is a ``ValueError`` naming the preset.
 - **The same environment seeds.** SB3 wraps the environment in a one-env ``DummyVecEnv``. Its
   first reset gets ``learn``'s ``seed`` and every later reset is unseeded, which is exactly what
   :meth:`Agent.learn` does; so with the runner's common random numbers run *k* of a deep learner
@@ -44,6 +51,7 @@ import ast
 import copy
 import inspect
 import math
+import os
 from dataclasses import dataclass
 from importlib import resources
 from typing import Any
@@ -60,6 +68,7 @@ from flfalcon.agents.base import (
     check_single_env,
     training_budget,
     trial_outcome,
+    trial_step_cap,
 )
 
 __all__ = [
@@ -304,7 +313,168 @@ def resolve_hyperparameters(
             f"policy_kwargs {bad} are not supported; expected any of "
             f"{', '.join(sorted(_POLICY_KWARGS))}"
         )
+    check_hyperparameters(merged)
     return merged
+
+
+#: Integer hyperparameters and their smallest value (SB3 accepts some of the others silently,
+#: or fails later, deep inside a training step).
+_INTEGER_MINIMUM = {
+    "buffer_size": 1,
+    "batch_size": 1,
+    "n_steps": 1,
+    "n_epochs": 1,
+    "learning_starts": 0,
+    "target_update_interval": 1,
+    "stats_window_size": 1,
+}
+
+
+def _is_integer(value: Any) -> bool:
+    return isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_)
+
+
+def _layer_sizes(net_arch: Any) -> list[list[int]]:
+    """``net_arch`` as lists of layer sizes (one list, or ``pi``/``vf``/``qf`` lists)."""
+    expected = "a list of positive integers (layer sizes), or a table of such lists (pi, vf)"
+    lists = list(net_arch.values()) if isinstance(net_arch, dict) else [net_arch]
+    if isinstance(net_arch, dict) and (not net_arch or set(net_arch) - {"pi", "vf", "qf"}):
+        raise ValueError(f"policy_kwargs.net_arch must be {expected}, got {net_arch!r}")
+    for sizes in lists:
+        if not isinstance(sizes, list) or not all(_is_integer(v) and v >= 1 for v in sizes):
+            raise ValueError(f"policy_kwargs.net_arch must be {expected}, got {net_arch!r}")
+    return [[int(v) for v in sizes] for sizes in lists]
+
+
+def check_hyperparameters(h: dict[str, Any]) -> None:
+    """Refuse sizes and switches SB3 would take badly, before anything is built.
+
+    Raises ``ValueError`` naming the parameter, what it must be and what came.
+    """
+    for key, minimum in _INTEGER_MINIMUM.items():
+        if key in h and not (_is_integer(h[key]) and h[key] >= minimum):
+            what = "a positive integer" if minimum == 1 else f"an integer >= {minimum}"
+            raise ValueError(f"{key} must be {what}, got {h[key]!r}")
+    if "gradient_steps" in h and not (
+        _is_integer(h["gradient_steps"]) and (h["gradient_steps"] >= 1 or h["gradient_steps"] == -1)
+    ):
+        raise ValueError(
+            f"gradient_steps must be a positive integer, or -1 (as many as steps collected), "
+            f"got {h['gradient_steps']!r}"
+        )
+    if "train_freq" in h:
+        freq = h["train_freq"]
+        pair = isinstance(freq, list | tuple) and len(freq) == 2
+        ok = (_is_integer(freq) and freq >= 1) or (
+            pair and _is_integer(freq[0]) and freq[0] >= 1 and freq[1] in ("step", "episode")
+        )
+        if not ok:
+            raise ValueError(
+                "train_freq must be a positive integer, or [n, 'step'] / [n, 'episode'] with n a "
+                f"positive integer, got {freq!r}"
+            )
+    if "normalize" in h and not isinstance(h["normalize"], bool):
+        raise ValueError(f"normalize must be true or false, got {h['normalize']!r}")
+    policy_kwargs = h.get("policy_kwargs", {})
+    if "net_arch" in policy_kwargs:
+        _layer_sizes(policy_kwargs["net_arch"])
+    if "n_quantiles" in policy_kwargs and not (
+        _is_integer(policy_kwargs["n_quantiles"]) and policy_kwargs["n_quantiles"] >= 1
+    ):
+        raise ValueError(
+            f"policy_kwargs.n_quantiles must be a positive integer, got "
+            f"{policy_kwargs['n_quantiles']!r}"
+        )
+
+
+def _physical_memory() -> int | None:
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, OSError, ValueError):  # not every platform says
+        return None
+
+
+def _gigabytes(n: float) -> str:
+    return f"{n / 1e9:,.1f} GB" if n >= 1e8 else f"{n / 1e6:,.1f} MB"
+
+
+def memory_estimate(algorithm: Algorithm, h: dict[str, Any], env: gym.Env) -> dict[str, float]:
+    """Bytes the buffers and the networks of a model would take, by part (a lower bound).
+
+    The replay buffer (DQN, QR-DQN: two observations, the action and three float32 scalars a
+    transition) or the rollout buffer (PPO: float32 observations and six float32 scalars a
+    step); the networks' float32 parameters, with their gradients and Adam's two moments (and
+    DQN's target network). SB3's defaults apply where ``h`` says nothing.
+    """
+    from gymnasium.spaces.utils import flatdim
+
+    obs_space, n_actions = env.observation_space, int(getattr(env.action_space, "n", 1))
+    obs_values = int(np.prod(obs_space.shape)) if obs_space.shape else 1
+    try:
+        features = flatdim(obs_space)
+    except (TypeError, ValueError, NotImplementedError):
+        features = obs_values
+    obs_bytes = obs_values * max(1, np.dtype(obs_space.dtype or np.float32).itemsize)
+    out: dict[str, float] = {}
+    if algorithm.epsilon_greedy:
+        size = int(h.get("buffer_size", 1_000_000))
+        out[f"a replay buffer of {size:,} transitions"] = size * (2.0 * obs_bytes + 8 + 12)
+    else:
+        size = int(h.get("n_steps", 2048))
+        out[f"a rollout buffer of {size:,} steps"] = size * (4.0 * obs_values + 8 + 24)
+    arch = h.get("policy_kwargs", {}).get("net_arch")
+    default = [64, 64]
+    outputs = n_actions * int(h.get("policy_kwargs", {}).get("n_quantiles", 1))
+    if algorithm.epsilon_greedy:
+        nets, copies = [(arch if isinstance(arch, list) else default, outputs)], 5
+    else:  # PPO: a policy and a value network
+        if isinstance(arch, dict):
+            pi, vf = arch.get("pi", []), arch.get("vf", [])
+        else:
+            pi = vf = arch if arch is not None else default
+        nets, copies = [(pi, n_actions), (vf, 1)], 4
+    parameters = 0
+    for hidden, head in nets:
+        widths = [features, *hidden, head]
+        parameters += sum((a + 1) * b for a, b in zip(widths, widths[1:], strict=False))
+    out[f"networks of {parameters:,} parameters"] = parameters * 4.0 * copies
+    return out
+
+
+def _check_memory(preset: str, algorithm: Algorithm, h: dict[str, Any], env: gym.Env) -> None:
+    available = _physical_memory()
+    if available is None:
+        return
+    parts = memory_estimate(algorithm, h, env)
+    total = sum(parts.values())
+    if total > available:
+        what = ", ".join(f"{name} {_gigabytes(n)}" for name, n in parts.items())
+        raise ValueError(
+            f"preset {preset!r} would need at least {_gigabytes(total)} of memory ({what}), "
+            f"more than this machine's {_gigabytes(available)}; make buffer_size, n_steps or "
+            "policy_kwargs.net_arch smaller"
+        )
+
+
+class _StepCap(gym.Wrapper):
+    """Truncates an episode after ``limit`` steps (``None``: never), as :meth:`Agent.learn`'s
+    ``max_trial_steps`` does; ``learn`` sets the limit for each call."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.limit: int | None = None
+        self.steps = 0
+
+    def reset(self, **kwargs):
+        self.steps = 0
+        return self.env.reset(**kwargs)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.steps += 1
+        if self.limit is not None and self.steps >= self.limit and not terminated:
+            truncated = True
+        return obs, reward, terminated, truncated, info
 
 
 class _MaskMemory(gym.Wrapper):
@@ -362,6 +532,7 @@ class SB3Agent(Agent):
         self._cls = _import_sb3(self.algorithm)
         self._env = None
         self._vec_env = None
+        self._cap: _StepCap | None = None
         self._trials_done = 0
         self._learned_once = False
         self.model = self._build_model(env)
@@ -371,11 +542,11 @@ class SB3Agent(Agent):
     def _wrap(self, env: gym.Env):
         from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-        inner = env
+        self._cap = inner = _StepCap(env)
         if self.algorithm.masked:
             from sb3_contrib.common.wrappers import ActionMasker
 
-            inner = ActionMasker(_MaskMemory(env), _last_mask)
+            inner = ActionMasker(_MaskMemory(inner), _last_mask)
         vec = DummyVecEnv([lambda: inner])
         if self.hyperparameters.get("normalize", False):
             vec = VecNormalize(vec, gamma=float(self.hyperparameters.get("gamma", 0.99)))
@@ -420,13 +591,26 @@ class SB3Agent(Agent):
             h["policy_kwargs"]["activation_fn"] = getattr(torch.nn, names[activation])
         if "train_freq" in h and isinstance(h["train_freq"], list):
             h["train_freq"] = tuple(h["train_freq"])  # TOML has no tuples: [4, "episode"]
+        _check_memory(self.preset, self.algorithm, h, env)  # before SB3 allocates anything
         # Networks are initialised from torch's global generator, so seed before building.
         set_random_seed(self.seed)
         vec = self._wrap(env)
         try:
             model = self._cls("MlpPolicy", vec, seed=None, device="cpu", verbose=0, **h)
-        except (TypeError, ValueError, AssertionError) as e:
-            raise ValueError(f"preset {self.preset!r}: {e}") from None
+        except (
+            TypeError,
+            ValueError,
+            AssertionError,
+            NotImplementedError,
+            RuntimeError,
+            MemoryError,
+            KeyError,
+            IndexError,
+        ) as e:
+            # SB3 and torch say what they refuse (a Tuple observation space, a negative layer
+            # size) in these; each is the user's configuration, not a bug, so one line.
+            reason = str(e) or type(e).__name__
+            raise ValueError(f"preset {self.preset!r}: {reason}") from None
         model.action_space.seed(self.seed)
         for schedule in schedules:  # SB3 wraps them in FloatSchedule, which calls them
             schedule.model = model
@@ -490,16 +674,14 @@ class SB3Agent(Agent):
         The arguments are :meth:`Agent.learn`'s: exactly one budget, and a step budget ends at
         the end of the episode in which the count reaches it. ``seed`` seeds the environment's
         first reset. A further ``learn`` call continues the same model, environment state and
-        step count. ``max_trial_steps`` is accepted for the signature's sake and must be None:
-        the episode's end is the environment's own.
+        step count. An episode is truncated after ``max_trial_steps`` steps (a timeout);
+        without it, the environment's own time limit ends episodes, and an environment with
+        none gets :data:`~flfalcon.agents.base.DEFAULT_MAX_TRIAL_STEPS`, as in
+        :meth:`Agent.learn`.
         """
         check_single_env(env)
         budget, in_steps = training_budget(trials, total_timesteps)
-        if max_trial_steps is not None:
-            raise ValueError(
-                f"{self.preset} takes no max_trial_steps: its episodes end as the environment "
-                "ends them (wrap it in gymnasium.wrappers.TimeLimit to cap them)"
-            )
+        cap = trial_step_cap(env, max_trial_steps)
         callbacks = as_callback(callback)
         history = TrainingHistory()
         if budget == 0:
@@ -508,6 +690,7 @@ class SB3Agent(Agent):
         if env is not self._env:
             self.model.set_env(self._wrap(env))
             self._learned_once = False
+        self._cap.limit = cap
         if seed is not None:
             self._vec_env.seed(int(seed))
         recorder = _make_recorder(self, budget, in_steps, history, callbacks, progress)

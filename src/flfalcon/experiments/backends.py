@@ -35,6 +35,7 @@ __all__ = [
     "LocalBackend",
     "RayBackend",
     "RunFailed",
+    "RunRefused",
     "SerialBackend",
     "Task",
     "TaskResult",
@@ -56,6 +57,13 @@ class BackendUnavailable(RuntimeError):
 
 class RunFailed(RuntimeError):
     """A run raised an exception, or its worker died; the message holds the worker's traceback."""
+
+
+class RunRefused(RunFailed):
+    """A run stopped on a ``ValueError`` from training: flfalcon's checks of what the environment
+    gives (a reward outside the declared ``reward_range``, an observation outside
+    ``observation_bounds``). The message is that one line, naming the run, with no traceback:
+    the cause is the configuration, not a bug."""
 
 
 @dataclass(frozen=True)
@@ -178,7 +186,10 @@ def run_task(task: Task, report: Callable[[int], None] | None = None) -> TaskRes
         if task.eval_every:
             evaluator = _Evaluator(task, agent, batcher)
             callback = evaluator
-        history = agent.learn(driven, task.trials, callback=callback, seed=task.env_seed)
+        try:
+            history = agent.learn(driven, task.trials, callback=callback, seed=task.env_seed)
+        except ValueError as e:
+            raise RunRefused(f"{task}: {e}") from None
         batcher.flush()
     finally:
         env.close()
@@ -292,6 +303,9 @@ def _worker_main(worker_id: int, tasks, results, parent_pid: int) -> None:
         results.put(("start", worker_id, task.key))
         try:
             result = run_task(task, report)
+        except RunRefused as e:
+            results.put(("refused", worker_id, task.key, str(e)))
+            return
         except BaseException:
             results.put(("error", worker_id, task.key, traceback.format_exc()))
             return
@@ -404,6 +418,8 @@ class LocalBackend:
                     running[worker] = message[2]
                 elif kind == "error":
                     raise RunFailed(f"{labels[message[2]]} failed:\n{message[3]}")
+                elif kind == "refused":
+                    raise RunRefused(message[3])
                 elif kind == "done":
                     result = message[2]
                     running.pop(worker, None)
@@ -549,6 +565,9 @@ class RayBackend:
                     try:
                         result = ray.get(ref)
                     except Exception as e:
+                        cause = getattr(e, "cause", None)  # RayTaskError: the task's own error
+                        if isinstance(cause, RunRefused):
+                            raise RunRefused(str(cause)) from None
                         raise RunFailed(f"{task} failed on Ray:\n{e}") from e
                     yield result
         finally:

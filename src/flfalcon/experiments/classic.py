@@ -227,11 +227,10 @@ def plot_classic(out: Path, experiment: Experiment) -> Path | None:
     fig.suptitle(f"{experiment.env_id}: return ({experiment.runs} runs, ±1 std)")
     fig.tight_layout()
     path = out / "figures" / f"{experiment.name}.png"
-    path.parent.mkdir(parents=True, exist_ok=True)
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=110)
     plt.close(fig)
-    atomic_write(path, buffer.getvalue())
+    atomic_write(path, buffer.getvalue(), inside=out)
     return path
 
 
@@ -247,7 +246,7 @@ def write_classic_summary(out: Path, experiments: list[Experiment]) -> tuple[Pat
             [r[f] if f not in ("mean", "ci_low", "ci_high") else _fmt(r[f]) for f in CLASSIC_FIELDS]
         )
     csv_path, md_path = out / "classic_summary.csv", out / "classic_summary.md"
-    atomic_write(csv_path, text.getvalue().encode("utf-8"))
-    atomic_write(md_path, classic_markdown(experiments, rows).encode("utf-8"))
+    atomic_write(csv_path, text.getvalue().encode("utf-8"), inside=out)
+    atomic_write(md_path, classic_markdown(experiments, rows).encode("utf-8"), inside=out)
     figures = [p for p in (plot_classic(out, e) for e in experiments) if p is not None]
     return csv_path, md_path, figures

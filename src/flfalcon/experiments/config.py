@@ -112,6 +112,8 @@ MAX_NAME_LENGTH = 100
 MAX_BOOTSTRAP_RESAMPLES = 1_000_000
 #: Deepest nesting of tables and arrays in environment arguments and overrides.
 MAX_DEPTH = 20
+#: Largest experiment file read (the shipped ones are under 3 kB).
+MAX_EXPERIMENT_BYTES = 1 << 20
 
 #: The paper's figure names, used when ``flfalcon.agents`` does not provide them.
 _PAPER_NAMES = {
@@ -656,12 +658,35 @@ def parse_experiment(data: dict[str, Any], default_name: str = "experiment") -> 
     )
 
 
+def _read_experiment_text(path: Path) -> str:
+    """The text of an experiment file: a regular file of at most :data:`MAX_EXPERIMENT_BYTES`.
+
+    A device (``/dev/zero``), a FIFO or a folder is refused before it is read, and so is a file
+    that is, or grows, larger than the cap, so a read never runs without bound.
+    """
+    import os
+    import stat
+
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+    mode = os.fstat(fd).st_mode
+    if not stat.S_ISREG(mode):
+        os.close(fd)
+        kind = "a folder" if stat.S_ISDIR(mode) else "not a regular file"
+        raise ConfigError(f"{path}: {kind}; an experiment file is a TOML file")
+    with os.fdopen(fd, "rb") as f:
+        data = f.read(MAX_EXPERIMENT_BYTES + 1)
+    if len(data) > MAX_EXPERIMENT_BYTES:
+        raise ConfigError(
+            f"{path}: larger than {MAX_EXPERIMENT_BYTES:,} bytes, the limit for an experiment file"
+        )
+    return data.decode("utf-8")
+
+
 def load_experiment(path: str | Path) -> Experiment:
     """Read and validate an experiment file; errors name the file and what is wrong."""
     path = Path(path)
     try:
-        with path.open("rb") as f:
-            data = tomllib.load(f)
+        data = tomllib.loads(_read_experiment_text(path))
     except FileNotFoundError:
         raise ConfigError(f"no experiment file {str(path)!r}") from None
     except tomllib.TOMLDecodeError as e:

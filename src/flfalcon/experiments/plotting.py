@@ -155,9 +155,9 @@ def plot_figures(
         if figure.metric == "eval_return":  # one point per evaluation, not per trial
             from flfalcon.experiments.profiles import eval_curve_png
 
-            atomic_write(path, eval_curve_png(experiment, figure, runs))
+            atomic_write(path, eval_curve_png(experiment, figure, runs), inside=out)
         else:
-            atomic_write(path, plot_figure(experiment, figure, runs))
+            atomic_write(path, plot_figure(experiment, figure, runs), inside=out)
         paths.append(path)
         if figure.profile:
             from flfalcon.experiments.profiles import experiment_profile_png
@@ -168,6 +168,7 @@ def plot_figures(
                 experiment_profile_png(
                     experiment, figure, runs, colors=line_colors(len(experiment.systems))
                 ),
+                inside=out,
             )
             paths.append(path)
     return paths

@@ -58,7 +58,9 @@ from flfalcon.experiments.seeds import DERIVATION, run_seeds
 from flfalcon.experiments.storage import (
     MANIFEST,
     RUN_LOG,
+    STALE_RECORD,
     DamagedFile,
+    LinkRefused,
     RunLog,
     atomic_write,
     read_manifest,
@@ -71,6 +73,7 @@ from flfalcon.experiments.storage import (
     write_manifest,
 )
 from flfalcon.experiments.summary import load_runs, write_summary
+from flfalcon.files import check_no_link, open_no_follow
 
 __all__ = [
     "BACKENDS",
@@ -90,6 +93,9 @@ BACKENDS = ("local", "ray")
 MANIFEST_FORMAT = 2
 #: Most runs per system without ``allow_many_runs`` (the paper uses 20).
 MAX_RUNS = 10_000
+#: Most trials per run without ``allow_many_trials`` (the shipped experiments use at most
+#: 5,000): more is likely a typo, and a run holds its trials' records in memory until it ends.
+MAX_TRIALS = 10_000_000
 
 #: Relative cost of one trial, by preset, for scheduling the slowest systems first (a task
 #: queue fed longest-first keeps both cores busy until the end). Rough measurements on the
@@ -132,7 +138,8 @@ class OutputLock:
     The lock is on ``DIR/.flfalcon-lock``, which holds the holder's PID. The operating system
     releases it when the holder exits, however it exits, so a directory left ``"running"`` by a
     killed process is free again. A second writer is refused with one line naming the PID. On a
-    platform without ``fcntl`` (Windows) there is no lock.
+    platform without ``fcntl`` (Windows) there is no lock. A link in place of the lock file is
+    refused (:class:`~flfalcon.files.LinkRefused`), never written through.
     """
 
     NAME = ".flfalcon-lock"
@@ -146,7 +153,7 @@ class OutputLock:
             import fcntl
         except ImportError:  # pragma: no cover - Windows
             return self
-        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
+        fd = open_no_follow(self.path.parent, self.path, os.O_RDWR | os.O_CREAT)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
@@ -339,6 +346,7 @@ class _Discarder:
         # Two --force runs in the same second must not mix (or overwrite) their runs.
         for n in range(1, 10_000):
             folder = self.out / "discarded" / (stamp if n == 1 else f"{stamp}-{n}")
+            check_no_link(self.out, folder.parent)
             try:
                 folder.mkdir(parents=True)
             except FileExistsError:
@@ -352,10 +360,48 @@ class _Discarder:
             if self.folder is None:
                 self.folder = self._make_folder()
             target = self.folder / p.relative_to(self.out)
+            check_no_link(self.out, p)
             target.parent.mkdir(parents=True, exist_ok=True)
+            check_no_link(self.out, target)
             p.replace(target)
             moved.append(target)
         return moved
+
+
+#: What flfalcon writes at the top of an output directory (besides the lock file).
+_OWN_NAMES = (MANIFEST, RUN_LOG, "summary.csv", "summary.md", "runs", "figures", "discarded")
+
+
+def _refuse_links(out: Path, experiment: Experiment) -> None:
+    """Raise :class:`LinkRefused` if anything flfalcon reads or writes in ``out`` is a link.
+
+    Checked before anything is touched, so a planted link fails the command at once rather
+    than after the runs; the writes themselves follow no link either (``O_NOFOLLOW``).
+    """
+    for name in _OWN_NAMES:
+        check_no_link(out, out / name)
+    for folder in (out / "runs", out / "figures"):
+        if not folder.is_dir():
+            continue
+        with os.scandir(folder) as entries:
+            for entry in entries:
+                if entry.is_symlink():
+                    raise LinkRefused(Path(entry.path))
+                if folder.name == "runs" and entry.is_dir(follow_symlinks=False):
+                    with os.scandir(entry.path) as files:
+                        for inner in files:
+                            if inner.is_symlink():
+                                raise LinkRefused(Path(inner.path))
+
+
+def _present_runs(out: Path, experiment: Experiment) -> list[tuple[str, int]]:
+    """The ``(system, run)`` of every run CSV of ``experiment`` present in ``out``."""
+    return [
+        (s.label, k)
+        for s in experiment.systems
+        for k, _ in stored_runs(out, s.label)
+        if k <= experiment.runs
+    ]
 
 
 def _stored_csvs(out: Path) -> list[tuple[str, int, Path]]:
@@ -447,18 +493,20 @@ def _verify_stored(
 ) -> tuple[set[tuple[str, int]], list[Path]]:
     """The complete runs of ``experiment`` in ``out``; damaged ones are set aside, and said so.
 
-    A run CSV counts as complete if its SHA-256 matches its run-log record, or, when it has no
-    record (a directory from an older flfalcon, or a lost log), if it parses in full with the
-    experiment's trials; such a run is then recorded in the log.
+    A run CSV counts as complete if its SHA-256 matches its run-log record and the record's
+    fingerprint is this configuration's, or, when it has no record (a directory from an older
+    flfalcon, or a lost log), if it parses in full with the experiment's trials; such a run is
+    then recorded in the log.
     """
     done: set[tuple[str, int]] = set()
     damaged: list[Path] = []
     for s in experiment.systems:
+        fingerprint = experiment.fingerprint(s.label)
         for k, path in stored_runs(out, s.label):
             if k > experiment.runs:
                 continue
             record = records.get((s.label, k))
-            problem = verify_run(path, experiment.trials, record)
+            problem = verify_run(path, experiment.trials, record, fingerprint)
             if problem is None and experiment.evaluation is not None:
                 problem = _eval_problem(out, experiment, s.label, k, record)
             if problem is None:
@@ -469,8 +517,10 @@ def _verify_stored(
             damaged.append(path)
             if eval_path(out, s.label, k).exists():
                 damaged.append(eval_path(out, s.label, k))
+            stale = problem.startswith(STALE_RECORD)
+            state = "is not a run of this configuration" if stale else "is damaged"
             say(
-                f"{path.relative_to(out)} is damaged ({problem}); set aside in "
+                f"{path.relative_to(out)} {state} ({problem}); set aside in "
                 f"{out / 'discarded'} and recomputed"
             )
     return done, discard(damaged)
@@ -586,13 +636,15 @@ def run_experiment(
     log: Callable[[str], None] | None = None,
     start_method: str = "spawn",
     allow_many_runs: bool = False,
+    allow_many_trials: bool = False,
 ) -> RunReport:
     """Run (or resume) ``experiment`` into ``out``; see the module docstring.
 
     Raises :class:`ConfigError` (bad experiment, or :class:`ConfigChanged`, or ``out`` in use by
     another process), :class:`ExperimentInterrupted` on Ctrl-C, SIGTERM or SIGHUP, and
     :class:`RunFailed` if a run raises. More than :data:`MAX_RUNS` runs per system are refused
-    unless ``allow_many_runs``.
+    unless ``allow_many_runs``, and more than :data:`MAX_TRIALS` trials per run unless
+    ``allow_many_trials``.
     """
     started = time.perf_counter()
     say = log or (lambda message: print(message, file=sys.stderr))
@@ -601,6 +653,11 @@ def run_experiment(
         raise ConfigError(
             f"{experiment.runs} runs per system is more than the limit of {MAX_RUNS:,}; pass "
             "--allow-many-runs (allow_many_runs=True) if you mean it"
+        )
+    if experiment.trials > MAX_TRIALS and not allow_many_trials:
+        raise ConfigError(
+            f"{experiment.trials} trials per run is more than the limit of {MAX_TRIALS:,}; pass "
+            "--allow-many-trials (allow_many_trials=True) if you mean it"
         )
     validate_experiment(experiment)
     make_backend(backend, workers, ray_address, start_method)  # fails now if it cannot work
@@ -635,6 +692,7 @@ def _run_locked(
     start_method: str,
     started: float,
 ) -> RunReport:
+    _refuse_links(out, experiment)
     folders = [out, out / "runs", out / "figures"]
     folders += [out / "runs" / label for label in experiment.labels]
     remove_stale_temporaries(folders)
@@ -652,7 +710,7 @@ def _run_locked(
     discarded = _reconcile(out, experiment, old, force, discard)  # may refuse: before any move
     if old is None and (out / RUN_LOG).exists():
         discard([out / RUN_LOG])  # its runs' configuration is unknown
-    records = read_run_log(out)
+    records = read_run_log(out, _present_runs(out, experiment))
 
     with RunLog(out) as run_log:
         verified, damaged = _verify_stored(out, experiment, records, run_log, discard, say)
@@ -744,8 +802,10 @@ def _run_locked(
                 for result in results:
                     path = run_path(out, result.label, result.run)
                     if result.eval_csv is not None:  # first: a run CSV vouches for both
-                        atomic_write(eval_path(out, result.label, result.run), result.eval_csv)
-                    atomic_write(path, result.csv)
+                        atomic_write(
+                            eval_path(out, result.label, result.run), result.eval_csv, inside=out
+                        )
+                    atomic_write(path, result.csv, inside=out)
                     run_log.append(
                         _run_record(experiment, result.label, result.run, path, out, result)
                     )

@@ -29,6 +29,7 @@ import io
 import json
 import math
 import os
+import re
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
@@ -37,12 +38,18 @@ import numpy as np
 
 from flfalcon.agents.base import TRIAL_FIELDS, TrialRecord
 from flfalcon.experiments.config import ConfigError
-from flfalcon.files import atomic_write, is_own_temporary
+from flfalcon.files import (
+    LinkRefused,
+    atomic_write,
+    is_own_temporary,
+    open_no_follow,
+)
 
 __all__ = [
     "MANIFEST",
     "RUN_LOG",
     "DamagedFile",
+    "LinkRefused",
     "RunLog",
     "atomic_write",
     "csv_text",
@@ -82,12 +89,13 @@ def remove_stale_temporaries(folders: Iterable[Path]) -> None:
 
     Only :func:`~flfalcon.files.atomic_write`'s own names are touched (they never replaced a
     real file); a user's ``.tmp-notes`` and anything in a folder flfalcon does not write stay.
+    A folder that is a symbolic link is not entered.
     """
     for folder in folders:
-        if not folder.is_dir():
+        if folder.is_symlink() or not folder.is_dir():
             continue
         for p in folder.iterdir():
-            if is_own_temporary(p.name) and p.is_file():
+            if is_own_temporary(p.name) and p.is_file() and not p.is_symlink():
                 with contextlib.suppress(OSError):
                     p.unlink()
 
@@ -185,14 +193,29 @@ def _success_column(values) -> np.ndarray:
     return np.array([math.nan if v == "" else float(v == "1") for v in values])
 
 
-def verify_run(path: Path, trials: int, record: dict[str, Any] | None) -> str | None:
+#: How :func:`verify_run` begins its answer for a run whose record is of another configuration.
+STALE_RECORD = "its record in runs.jsonl is of a run made under another configuration"
+
+
+def verify_run(
+    path: Path, trials: int, record: dict[str, Any] | None, fingerprint: str | None = None
+) -> str | None:
     """Why the run CSV at ``path`` cannot be trusted as a complete run, or None if it can.
 
-    With a run-log ``record`` the file's SHA-256 must match it; without one (an older result
+    With a run-log ``record`` the file's SHA-256 must match it, and, given ``fingerprint``
+    (the configuration's, :meth:`Experiment.fingerprint`), so must the record's: a record of a
+    run made under another configuration (a CSV copied back from ``discarded/``, whose old
+    record is still in the log) vouches for nothing. Without a record (an older result
     directory) the file must parse in full and hold ``trials`` rows.
     """
     try:
         if record is not None:
+            if fingerprint is not None and record.get("fingerprint") != fingerprint:
+                return (
+                    f"{STALE_RECORD} "
+                    f"(fingerprint {str(record.get('fingerprint'))[:16]!r}, this one's is "
+                    f"{fingerprint!r})"
+                )
             if sha256_of(path) != record.get("sha256") or record.get("trials") != trials:
                 return "its SHA-256 differs from the one recorded in runs.jsonl"
             return None
@@ -235,7 +258,7 @@ def _json_safe(value: Any) -> Any:
 
 def write_manifest(out: Path, manifest: dict[str, Any]) -> None:
     text = json.dumps(_json_safe(manifest), indent=2, sort_keys=False) + "\n"
-    atomic_write(Path(out) / MANIFEST, text)
+    atomic_write(Path(out) / MANIFEST, text, inside=out)
 
 
 def _decode_float(obj: dict[str, Any]) -> Any:
@@ -288,52 +311,143 @@ def _manifest_problem(data: Any) -> str | None:
 # -- the run log
 
 
-def read_run_log(out: Path) -> dict[tuple[str, int], dict[str, Any]]:
+#: The longest line of ``runs.jsonl`` read as a record (one is a few hundred bytes); a longer
+#: one is not a record of this runner's, and is skipped without being held in memory.
+MAX_RUN_RECORD_BYTES = 1 << 16
+_BLOCK = 1 << 20
+#: A record's key, found without parsing the line: ``"run": <k>`` and ``"system": "<label>"``
+#: (labels need no escapes). A line this misses (keys spelt with escapes) is only skipped: its
+#: run is then checked against an older record, or recomputed.
+_RUN_KEY = re.compile(rb'"run"\s*:\s*(\d{1,18})\s*[,}]')
+_SYSTEM_KEY = re.compile(rb'"system"\s*:\s*("(?:[^"\\]|\\.){0,400}")')
+
+
+def _lines_backwards(fd: int, end: int) -> Iterator[bytes]:
+    """The lines of the file ``fd`` before byte ``end``, last first, read in blocks from the end.
+
+    Memory stays bounded: a line longer than :data:`MAX_RUN_RECORD_BYTES` is skipped.
+    """
+    tail = b""
+    too_long = False
+    while end > 0:
+        start = max(0, end - _BLOCK)
+        block = os.pread(fd, end - start, start) + tail
+        end = start
+        pieces = block.split(b"\n")
+        tail = pieces[0]
+        for piece in reversed(pieces[1:]):
+            if too_long:  # the rest of a long line (its start is in this block)
+                too_long = False
+                continue
+            if piece:
+                yield piece
+        if len(tail) > MAX_RUN_RECORD_BYTES:
+            tail, too_long = b"", True
+    if tail and not too_long:
+        yield tail
+
+
+def _record_of(line: bytes) -> dict[str, Any] | None:
+    try:
+        entry = json.loads(line)
+    except (ValueError, RecursionError):
+        return None
+    if (
+        isinstance(entry, dict)
+        and isinstance(entry.get("system"), str)
+        and isinstance(entry.get("run"), int)
+        and not isinstance(entry.get("run"), bool)
+        and isinstance(entry.get("sha256"), str)
+    ):
+        return entry
+    return None
+
+
+def _key_of(line: bytes) -> tuple[str, int] | None:
+    run, system = _RUN_KEY.search(line), _SYSTEM_KEY.search(line)
+    if run is None or system is None:
+        return None
+    try:
+        return json.loads(system.group(1)), int(run.group(1))
+    except ValueError:
+        return None
+
+
+def read_run_log(
+    out: Path, wanted: Iterable[tuple[str, int]] | None = None
+) -> dict[tuple[str, int], dict[str, Any]]:
     """The latest record of each ``(system, run)`` in ``runs.jsonl`` (unreadable lines skipped).
 
     A line cut short by a crash, or any line that is not a run record, is ignored: the run it
-    would vouch for is then checked in full, or recomputed.
+    would vouch for is then checked in full, or recomputed. With ``wanted``, only the records of
+    those runs are returned, and the log is read from its end only until each is found (a
+    resume needs the records of the run files present, which are the latest lines as a rule):
+    the time does not grow with the records of other runs, and memory not with the log.
+
+    A link in place of the log is refused (:class:`~flfalcon.files.LinkRefused`).
     """
-    path = Path(out) / RUN_LOG
+    out = Path(out)
+    path = out / RUN_LOG
     records: dict[tuple[str, int], dict[str, Any]] = {}
+    remaining = None if wanted is None else set(wanted)
+    if remaining is not None and not remaining:
+        return records
     try:
-        f = path.open("rb")
+        fd = open_no_follow(out, path, os.O_RDONLY)
     except FileNotFoundError:
         return records
-    with f:
-        for line in f:
-            try:
-                entry = json.loads(line)
-            except (ValueError, RecursionError):
+    try:
+        for line in _lines_backwards(fd, os.fstat(fd).st_size):
+            if remaining is not None:
+                key = _key_of(line)
+                if key not in remaining:
+                    continue
+            entry = _record_of(line)
+            if entry is None:
                 continue
-            if (
-                isinstance(entry, dict)
-                and isinstance(entry.get("system"), str)
-                and isinstance(entry.get("run"), int)
-                and isinstance(entry.get("sha256"), str)
-            ):
-                records[(entry["system"], entry["run"])] = entry
+            key = (entry["system"], entry["run"])
+            if key in records or (remaining is not None and key not in remaining):
+                continue
+            records[key] = entry
+            if remaining is not None:
+                remaining.discard(key)
+                if not remaining:
+                    break
+    finally:
+        os.close(fd)
     return records
+
+
+def _complete_length(fd: int, size: int) -> int:
+    """The bytes of the file ``fd`` up to its last newline, read back from the end in blocks."""
+    end = size
+    while end > 0:
+        start = max(0, end - _BLOCK)
+        newline = os.pread(fd, end - start, start).rfind(b"\n")
+        if newline >= 0:
+            return start + newline + 1
+        end = start
+    return 0
 
 
 class RunLog:
     """``runs.jsonl``, opened for appending one record per complete run (each flushed to disk).
 
     Opening it drops a last line that a crash cut short, so the next record starts on a line of
-    its own. Only the holder of the output directory's lock may open it.
+    its own; only the end of the file is read for that. Only the holder of the output
+    directory's lock may open it. A link in place of the log is refused
+    (:class:`~flfalcon.files.LinkRefused`).
     """
 
     def __init__(self, out: Path) -> None:
-        self.path = Path(out) / RUN_LOG
-        self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_APPEND, 0o666)
+        out = Path(out)
+        self.path = out / RUN_LOG
+        self._fd = open_no_follow(out, self.path, os.O_RDWR | os.O_CREAT | os.O_APPEND)
         try:
             size = os.fstat(self._fd).st_size
-            if size:
-                with self.path.open("rb") as f:
-                    data = f.read()
-                keep = data.rfind(b"\n") + 1
-                if keep != size:
-                    os.ftruncate(self._fd, keep)
+            keep = _complete_length(self._fd, size)
+            if keep != size:
+                os.ftruncate(self._fd, keep)
         except BaseException:
             os.close(self._fd)
             raise

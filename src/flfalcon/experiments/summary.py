@@ -179,14 +179,18 @@ def load_runs(out: Path, experiment: Experiment) -> dict[str, list[dict[str, np.
     leaves out, or takes in, a damaged run.
     """
     out = Path(out)
-    records = read_run_log(out)
+    stored = {
+        system.label: [(k, p) for k, p in stored_runs(out, system.label) if k <= experiment.runs]
+        for system in experiment.systems
+    }
+    records = read_run_log(out, [(label, k) for label, found in stored.items() for k, _ in found])
     runs: dict[str, list[dict[str, np.ndarray]]] = {}
     for system in experiment.systems:
         runs[system.label] = []
-        for k, path in stored_runs(out, system.label):
-            if k > experiment.runs:
-                continue
-            problem = verify_run(path, experiment.trials, records.get((system.label, k)))
+        fingerprint = experiment.fingerprint(system.label)
+        for k, path in stored[system.label]:
+            record = records.get((system.label, k))
+            problem = verify_run(path, experiment.trials, record, fingerprint)
             if problem is not None:
                 raise DamagedFile(
                     f"{path.relative_to(out)} in {out} is damaged ({problem}); run the "
@@ -507,6 +511,6 @@ def write_summary(
     if runs is None:
         runs = load_runs(out, experiment)
     rows = summarize(experiment, runs)
-    atomic_write(out / "summary.csv", summary_csv(rows))
-    atomic_write(out / "summary.md", summary_markdown(experiment, rows))
+    atomic_write(out / "summary.csv", summary_csv(rows), inside=out)
+    atomic_write(out / "summary.md", summary_markdown(experiment, rows), inside=out)
     return out / "summary.csv", out / "summary.md"
