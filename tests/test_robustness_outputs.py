@@ -527,8 +527,9 @@ def test_a_reward_outside_reward_range_stops_train_in_one_line(tmp_path, capsys)
     status, lines = run_cli(capsys, *argv, "--save", str(tmp_path / "x.npz"), "--param", BAD_RANGE)
     assert status == 2
     assert one_line(lines) == (
-        "flfalcon train: error: training td-falcon on CartPole-v1: reward 1.0 is outside the declared "
-        "reward_range [0.0, 0.5]; pass a range that holds every reward of the environment"
+        "flfalcon train: error: training td-falcon on CartPole-v1: reward 1.0 is outside the "
+        "declared reward_range [0.0, 0.5]; pass a range that holds every reward of the "
+        "environment"
     )
     assert not (tmp_path / "x.npz").exists()
 
