@@ -522,15 +522,29 @@ overrides = { reward_range = [0, 0.5] }
 """
 
 
-def test_a_reward_outside_reward_range_stops_train_in_one_line(tmp_path, capsys):
+@pytest.mark.parametrize(
+    ("param", "message"),
+    [
+        (
+            BAD_RANGE,
+            r"reward 1\.0 is outside the declared reward_range \[0\.0, 0\.5\]; pass a range that "
+            r"holds every reward of the environment",
+        ),
+        (
+            '{"observation_bounds": [[0, 0, 0, 0], [0.1, 0.1, 0.1, 0.1]]}',
+            r"observation value \S+ at position \d is outside the space's bounds \[0\.0, 0\.1\]",
+        ),
+    ],
+    ids=["reward_range", "observation_bounds"],
+)
+def test_a_value_outside_the_declared_range_stops_train_in_one_line(
+    param, message, tmp_path, capsys
+):
     argv = ["train", "CartPole-v1", "--agent", "td-falcon", "--trials", "2"]
-    status, lines = run_cli(capsys, *argv, "--save", str(tmp_path / "x.npz"), "--param", BAD_RANGE)
+    status, lines = run_cli(capsys, *argv, "--save", str(tmp_path / "x.npz"), "--param", param)
     assert status == 2
-    assert one_line(lines) == (
-        "flfalcon train: error: training td-falcon on CartPole-v1: reward 1.0 is outside the "
-        "declared reward_range [0.0, 0.5]; pass a range that holds every reward of the "
-        "environment"
-    )
+    prefix = "flfalcon train: error: training td-falcon on CartPole-v1: "
+    assert re.fullmatch(re.escape(prefix) + message, one_line(lines)), lines
     assert not (tmp_path / "x.npz").exists()
 
 

@@ -243,6 +243,7 @@ def _run_classic(args) -> int:
     from flfalcon.experiments.classic import classic_experiments, write_classic_summary
     from flfalcon.experiments.config import ConfigError
     from flfalcon.experiments.runner import validate_experiment
+    from flfalcon.files import check_no_link
 
     out = (
         Path(args.out)
@@ -277,6 +278,8 @@ def _run_classic(args) -> int:
         except ConfigError as e:
             raise ConfigError(f"classic/{path.name}: {e} (nothing was run)") from None
         planned.append((path, changed, agents))
+    for _, changed, _ in planned:  # each experiment's folder is flfalcon's, never a link
+        check_no_link(out, out / changed.name)
     experiments = []
     for path, changed, agents in planned:
         sub_args = argparse.Namespace(
