@@ -372,7 +372,7 @@ class _Discarder:
 _OWN_NAMES = (MANIFEST, RUN_LOG, "summary.csv", "summary.md", "runs", "figures", "discarded")
 
 
-def _refuse_links(out: Path, experiment: Experiment) -> None:
+def _refuse_links(out: Path) -> None:
     """Raise :class:`LinkRefused` if anything flfalcon reads or writes in ``out`` is a link.
 
     Checked before anything is touched, so a planted link fails the command at once rather
@@ -692,7 +692,7 @@ def _run_locked(
     start_method: str,
     started: float,
 ) -> RunReport:
-    _refuse_links(out, experiment)
+    _refuse_links(out)
     folders = [out, out / "runs", out / "figures"]
     folders += [out / "runs" / label for label in experiment.labels]
     remove_stale_temporaries(folders)
