@@ -27,6 +27,10 @@ The goal, which both missions name, is always in the bottom-right free cell
 out. In DoorKey the dividing wall runs through the door's column, so the door's cell places the
 wall too.
 
+TD-FALCON learns ``MiniGrid-DoorKey-5x5-v0`` through this observation on its generic defaults:
+``docs/experiments/minigrid-doorkey.toml`` runs it against random actions, and its header gives
+the numbers of that run.
+
 Action Space, Rewards, Episode End
 ----------------------------------
 MiniGrid's own: ``Discrete(7)`` (left, right, forward, pickup, drop, toggle, done), reward
