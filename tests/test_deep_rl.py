@@ -265,7 +265,7 @@ def test_bad_sb3_overrides_fail_when_the_experiment_is_checked(tmp_path):
     cases = [
         ({"learning_rat": 0.1}, "learning_rat"),
         ({"exploration_fraction": 0.2}, "exploration_steps instead of exploration_fraction"),
-        ({"policy_kwargs": {"activation_fn": "ReLU"}}, "activation_fn"),
+        ({"policy_kwargs": {"activation_fn": "swish"}}, "activation_fn must be one of"),
         ({"hyperparameters": "mine"}, "'sb3-defaults' or 'rl-zoo3'"),
         ({"exploration_steps": -1}, "exploration_steps must be a non-negative integer"),
         ({"learning_rate": "lin_0.001"}, "needs schedule_timesteps"),

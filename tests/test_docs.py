@@ -111,12 +111,26 @@ def named_files(path: Path, text: str | None = None) -> list[tuple[str, Path]]:
     return named
 
 
+def _drawn_at_build_time(resolved: Path) -> bool:
+    """Whether ``resolved`` is a figure that ``docs/concept_figures.py`` draws during the build
+    into ``docs/_generated/`` (ignored by git, so absent from a fresh checkout)."""
+    if resolved.parent != DOCS / "_generated":
+        return False
+    sys.path.insert(0, str(DOCS))
+    try:
+        import concept_figures
+    finally:
+        sys.path.remove(str(DOCS))
+    return resolved.name in concept_figures.FIGURES
+
+
 @pytest.mark.parametrize("path", [p for p in doc_files() if p.suffix == ".md"], ids=_name)
 def test_every_file_a_page_names_is_in_the_repository(path):
     missing = [
         target
         for target, resolved in named_files(path)
-        if not resolved.is_relative_to(ROOT) or not resolved.exists()
+        if not resolved.is_relative_to(ROOT)
+        or not (resolved.exists() or _drawn_at_build_time(resolved))
     ]
     assert not missing, f"{_name(path)} names files that are not in the repository: {missing}"
 
