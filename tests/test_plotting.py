@@ -104,3 +104,14 @@ def test_a_run_shorter_than_the_window_says_which_window_it_used(drawn):
     assert list(x) == [8]
     assert y[0] == pytest.approx(100 * (5 / 8 + 1) / 2)
     assert "a 8-trial moving window (the whole run" in drawn["text"][0]
+
+
+def test_a_column_no_system_has_draws_an_empty_figure_naming_the_window(drawn):
+    # A Stable-Baselines3 learner's code population is NaN throughout: nothing to draw, and the
+    # caption still names the experiment's window instead of failing on an empty set of them.
+    experiment = experiment_of(2)
+    nan_runs = {s.label: [{"success": np.full(30, np.nan)}] for s in experiment.systems}
+    png = plot_figure(experiment, experiment.figures[0], nan_runs)
+    assert png.startswith(b"\x89PNG") and drawn["plot"] == []
+    assert "a 10-trial moving window" in drawn["text"][0]
+    assert "no complete runs yet" in drawn["text"][0]

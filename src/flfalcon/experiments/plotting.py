@@ -113,7 +113,9 @@ def plot_figure(
         n = f"{counts[0]} run" + ("s" if counts[0] > 1 else "")
     else:
         n = f"{min(counts)}-{max(counts)} runs per system"
-    if len(windows) == 1:
+    if not windows:  # nothing drawn (no runs yet, or a column no system has): the file's window
+        window_text = f"a {experiment.window}-trial moving window"
+    elif len(windows) == 1:
         (w,) = windows
         window_text = (
             f"a {w}-trial moving window, from the first full window (trial {w})"
