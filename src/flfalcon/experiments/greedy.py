@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from flfalcon.agents.evaluation import evaluate_policy
 from flfalcon.experiments.config import EvaluationSpec
 
 __all__ = [
@@ -80,42 +81,6 @@ def eval_path(out: Path, label: str, run: int) -> Path:
     return Path(out) / "runs" / label / f"eval-{run}.csv"
 
 
-def _evaluate_policy():
-    """``flfalcon.evaluate_policy``, or this module's stand-in with its signature."""
-    try:
-        from flfalcon.agents.evaluation import evaluate_policy
-    except ImportError:
-        return _evaluate_policy_fallback
-    return evaluate_policy
-
-
-def _evaluate_policy_fallback(
-    agent, env, n_eval_episodes=10, deterministic=True, seed=None, return_episode_rewards=False
-):
-    from flfalcon.agents.base import DEFAULT_MAX_TRIAL_STEPS, SUCCESS, has_time_limit, outcome_of
-
-    cap = None if has_time_limit(env) else DEFAULT_MAX_TRIAL_STEPS
-    returns, lengths, successes = [], [], []
-    for i in range(n_eval_episodes):
-        obs, info = env.reset(seed=None if seed is None else seed + i)
-        total, steps, outcome = 0.0, 0, None
-        terminated = truncated = False
-        while not (terminated or truncated):
-            action = agent.predict(obs, info, deterministic=deterministic)
-            obs, reward, terminated, truncated, info = env.step(action)
-            steps += 1
-            total += float(reward)
-            if cap is not None and steps >= cap:
-                truncated = True
-            outcome = outcome_of(info, terminated, truncated, float(reward))
-        returns.append(total)
-        lengths.append(steps)
-        successes.append(outcome == SUCCESS)
-    if return_episode_rewards:
-        return returns, lengths, successes
-    return float(np.mean(returns)), float(np.std(returns))
-
-
 def _snapshot(agent):
     """A copy to evaluate: flfalcon's own agents are copied, so evaluating them changes
     nothing of the trained agent; an adapter's learner (SB3) predicts without changing."""
@@ -128,7 +93,7 @@ def _snapshot(agent):
 
 def evaluate_greedy(agent, env, episodes: int, seed: int, trial: int, steps: int) -> dict:
     """One evaluation row: ``episodes`` greedy episodes of a copy of ``agent`` on ``env``."""
-    returns, lengths, successes = _evaluate_policy()(
+    returns, lengths, successes = evaluate_policy(
         _snapshot(agent),
         env,
         n_eval_episodes=episodes,
