@@ -56,7 +56,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flfalcon.agents.base import TrialRecord, as_callback
+from flfalcon.agents.base import TrialRecord, _CallbackGroup, as_callback
 from flfalcon.agents.evaluation import evaluate_policy, success_rate
 
 __all__ = [
@@ -190,22 +190,19 @@ class CallbackList(BaseCallback):
 
     def __init__(self, callbacks: list) -> None:
         super().__init__()
-        self.callbacks = [as_callback(c) for c in callbacks]
+        # learn's own group runs them: one definition of "each sees every trial, in order".
+        self._group = _CallbackGroup([as_callback(c) for c in callbacks])
+        self.callbacks = self._group.callbacks
 
     def on_training_start(self, agent, env, metrics: dict | None = None) -> None:
         super().on_training_start(agent, env, metrics)
-        for c in self.callbacks:
-            c.on_training_start(agent, env, self.metrics)
+        self._group.on_training_start(agent, env, self.metrics)
 
     def _on_trial_end(self, record: TrialRecord) -> bool:
-        go_on = True
-        for c in self.callbacks:  # every one sees the trial, even after one asks to stop
-            go_on = (c.on_trial_end(record) is not False) and go_on
-        return go_on
+        return self._group.on_trial_end(record)
 
     def _on_training_end(self) -> None:
-        for c in self.callbacks:
-            c.on_training_end()
+        self._group.on_training_end()
 
 
 class EvalCallback(BaseCallback):
