@@ -267,3 +267,42 @@ def test_a_study_whose_every_trial_fails_stops_with_the_reason(tmp_path, monkeyp
         _tune(tmp_path, n_trials=2)
     rows = _trials(tmp_path)
     assert [r["state"] for r in rows] == ["FAIL"] * 5
+
+
+def test_tuned_settings_are_used_only_with_the_env_kwargs_they_were_tuned_with(
+    tmp_path, monkeypatch, capsys
+):
+    # FrozenLake's 4x4 and 8x8 maps share one id: each map gets its own file, and a map
+    # with none is refused rather than given the other map's settings.
+    import flfalcon.agents.tuned as tuned_module
+
+    folder = tmp_path / "tuned" / "FrozenLake-v1"
+    folder.mkdir(parents=True)
+
+    def settings(kwargs: str, rate: float) -> str:
+        return (
+            f'[tuned]\npreset = "q-learning"\nenv_id = "FrozenLake-v1"\nenv_kwargs = {kwargs}\n'
+            f"[overrides]\ntd_learning_rate = {rate}\n"
+        )
+
+    (folder / "q-learning.toml").write_text(settings('{ map_name = "4x4" }', 0.25))
+    (folder / "q-learning@8x8.toml").write_text(settings('{ map_name = "8x8" }', 0.75))
+    monkeypatch.setattr(tuned_module, "_folder", lambda: folder.parent)
+    small = flfalcon.make_agent("q-learning", gym.make("FrozenLake-v1"), tuned=True)
+    assert small.config.td_learning_rate == 0.25
+    large = gym.make("FrozenLake-v1", map_name="8x8")
+    assert flfalcon.make_agent("q-learning", large, tuned=True).config.td_learning_rate == 0.75
+    # is_slippery=True is the constructor's default, so it matches a file that omits it ...
+    explicit = gym.make("FrozenLake-v1", map_name="8x8", is_slippery=True)
+    assert flfalcon.make_agent("q-learning", explicit, tuned=True).config.td_learning_rate == 0.75
+    # ... and is_slippery=False does not.
+    with pytest.raises(ValueError, match="is_slippery=False.*tuned with map_name='4x4'; map_name"):
+        flfalcon.make_agent("q-learning", gym.make("FrozenLake-v1", is_slippery=False), tuned=True)
+    assert "FrozenLake-v1 (map_name='8x8')" in tuned_module.tuned_environments("q-learning")
+    data = _data()
+    data["environment"] = {"id": "FrozenLake-v1", "kwargs": {"map_name": "8x8"}}
+    data["systems"] = {"q": {"preset": "q-learning", "tuned": True}}
+    assert parse_experiment(data).system("q").overrides == {"td_learning_rate": 0.75}
+    data["systems"] = {"q": {"preset": "q-learning", "tuned": str(folder / "q-learning.toml")}}
+    with pytest.raises(ConfigError, match="tuned with env kwargs .*4x4.*, not with"):
+        parse_experiment(data)

@@ -372,9 +372,10 @@ def make_agent(name: str, env: gym.Env, seed: int = 0, tuned: bool = False, **ov
     warns, declared or not.
 
     ``tuned=True`` starts from the shipped tuned settings of ``name`` on ``env``'s id
-    (``flfalcon/experiments/presets/tuned/<env>/<name>.toml``, :mod:`flfalcon.agents.tuned`),
-    says in one line on stderr where they came from, and raises ``ValueError`` for an env id
-    with none; overrides still win. Without it, the paper's domains keep Table I's values.
+    (``flfalcon/experiments/presets/tuned/<env>/<name>.toml``, or the variant tuned with the
+    env's kwargs: :mod:`flfalcon.agents.tuned`), says in one line on stderr where they came
+    from, and raises ``ValueError`` for an env id or env kwargs with none; overrides still
+    win. Without it, the paper's domains keep Table I's values.
     """
     check_single_env(env)
     preset = get_preset(name)
@@ -385,14 +386,11 @@ def make_agent(name: str, env: gym.Env, seed: int = 0, tuned: bool = False, **ov
         from flfalcon.agents.tuned import tuned_settings
 
         spec = getattr(env, "spec", None)
-        source = tuned_settings(name, None if spec is None else spec.id)
+        source = tuned_settings(
+            name, None if spec is None else spec.id, None if spec is None else spec.kwargs
+        )
         overrides = {**source.overrides, **overrides}
-        line = source.describe()
-        made_on = source.tuned.get("env_kwargs")
-        kwargs = {k: v for k, v in (spec.kwargs if spec else {}).items() if k != "render_mode"}
-        if made_on is not None and made_on != kwargs:
-            line += f"; tuned with env kwargs {made_on}, this env has {kwargs}"
-        print(line, file=sys.stderr)
+        print(source.describe(), file=sys.stderr)
     if preset.kind == "sb3":  # imported here only: the core install has no torch
         from flfalcon.agents.sb3_adapter import make_sb3_agent
 

@@ -450,7 +450,9 @@ def _is_paper_domain_id(env_id: str) -> bool:
     return bool(getattr(creator, "paper_domain", False))
 
 
-def _system(label: str, table: Any, env_id: str = "") -> SystemSpec:
+def _system(
+    label: str, table: Any, env_id: str = "", env_kwargs: dict[str, Any] | None = None
+) -> SystemSpec:
     where = f"systems.{label}"
     _name_length("system label", label)
     if not _LABEL.match(label):
@@ -466,18 +468,21 @@ def _system(label: str, table: Any, env_id: str = "") -> SystemSpec:
         raise ConfigError(f"{where}.overrides must be a table, got {overrides!r}")
     overrides = _plain(f"{where}.overrides", overrides)
     if "tuned" in table:
-        overrides = {**_tuned_overrides(where, preset, env_id, table["tuned"]), **overrides}
+        tuned = _tuned_overrides(where, preset, env_id, env_kwargs or {}, table["tuned"])
+        overrides = {**tuned, **overrides}
     return SystemSpec(label=label, preset=preset, name=name, overrides=dict(overrides))
 
 
-def _tuned_overrides(where: str, preset: str, env_id: str, value: Any) -> dict[str, Any]:
+def _tuned_overrides(
+    where: str, preset: str, env_id: str, env_kwargs: dict[str, Any], value: Any
+) -> dict[str, Any]:
     """``tuned = true``: the shipped tuned settings of the preset on the environment;
     ``tuned = "FILE"``: a settings file (a study's best.toml). Overrides win over both."""
-    from flfalcon.agents.tuned import read_settings_file, tuned_settings
+    from flfalcon.agents.tuned import read_settings_file, same_env_kwargs, tuned_settings
 
     try:
         if value is True:
-            return dict(tuned_settings(preset, env_id).overrides)
+            return dict(tuned_settings(preset, env_id, env_kwargs).overrides)
         if value is False:
             return {}
         if not isinstance(value, str):
@@ -490,6 +495,12 @@ def _tuned_overrides(where: str, preset: str, env_id: str, value: Any) -> dict[s
         raise ConfigError(
             f"{where}.tuned: {value} holds settings of {made_for[0]} on {made_for[1]}, not of "
             f"{preset} on {env_id}"
+        )
+    made_on = settings.tuned.get("env_kwargs")
+    if not same_env_kwargs(made_on, env_kwargs, env_id):
+        raise ConfigError(
+            f"{where}.tuned: {value} holds settings tuned with env kwargs {made_on}, not with "
+            f"this experiment's {env_kwargs}"
         )
     return _plain(f"{where}.tuned", dict(settings.overrides))
 
@@ -619,7 +630,9 @@ def parse_experiment(data: dict[str, Any], default_name: str = "experiment") -> 
     systems_table = data["systems"]
     if not isinstance(systems_table, dict) or not systems_table:
         raise ConfigError("systems must hold at least one [systems.<label>] table")
-    systems = tuple(_system(label, table, env_id) for label, table in systems_table.items())
+    systems = tuple(
+        _system(label, table, env_id, env_kwargs) for label, table in systems_table.items()
+    )
 
     figures_list = data.get("figures", [])
     if not isinstance(figures_list, list):
