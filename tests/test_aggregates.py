@@ -159,3 +159,17 @@ def test_a_figure_can_draw_its_performance_profile(tmp_path):
     assert [p.name for p in paths] == ["ret.png", "ret_profile.png"]
     assert paths[1].read_bytes()[:4] == b"\x89PNG"
     assert [p.name for p in plot_figures(tmp_path, _experiment(False), runs)] == ["ret.png"]
+
+
+def test_a_summary_without_thresholds_has_well_formed_tables():
+    # Each markdown table's header, separator and rows have the same number of cells.
+    from flfalcon.experiments.summary import summarize, summary_markdown
+
+    experiment = _experiment()
+    text = summary_markdown(experiment, summarize(experiment, {"q-learning": _runs([0, 1])}))
+    assert "## Final code population and exploitation rate" in text
+    assert "First trial reaching" not in text
+    for block in text.split("\n\n"):
+        rows = [line for line in block.splitlines() if line.startswith("|")]
+        if rows:
+            assert len({row.count("|") for row in rows}) == 1, block

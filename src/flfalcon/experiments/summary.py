@@ -429,15 +429,22 @@ def summary_markdown(experiment: Experiment, rows: list[SummaryRow]) -> str:
     thresholds = e.summary.thresholds
     lines += [
         "",
-        "## First trial reaching a windowed success rate; final code population",
+        "## First trial reaching a windowed success rate; final code population"
+        if thresholds
+        else "## Final code population and exploitation rate",
         "",
-        f"A first trial counts only full {e.window}-trial windows; (k/n) = runs that got there, "
-        "over which the statistics are taken.",
-        "",
-        "| System | "
-        + " | ".join(f"first to {t * 100:g} %" for t in thresholds)
-        + " | final code population | final exploitation rate (%) |",
-        "|---|" + "---:|" * (len(thresholds) + 2),
+    ]
+    if thresholds:
+        lines += [
+            f"A first trial counts only full {e.window}-trial windows; (k/n) = runs that got "
+            "there, over which the statistics are taken.",
+            "",
+        ]
+    columns = [f"first to {t * 100:g} %" for t in thresholds]
+    columns += ["final code population", "final exploitation rate (%)"]
+    lines += [
+        "| System | " + " | ".join(columns) + " |",
+        "|---|" + "---:|" * len(columns),
     ]
     for s in e.systems:
         cells = []
