@@ -390,7 +390,9 @@ def test_reproduce_classic_without_minigrid_fails_before_the_first_run(
     )
     assert status == 2
     line = one_line(lines)
-    assert "classic/minigrid.toml" in line and "pip install 'flfalcon[classic]'" in line
+    from flfalcon.install import extra_install_hint
+
+    assert "classic/minigrid.toml" in line and extra_install_hint("classic") in line
     assert "nothing was run" in line
     assert not out.exists()
 

@@ -511,9 +511,11 @@ class TensorBoardLogger(_Logger):
         try:
             from tensorboardX import SummaryWriter
         except ImportError:
+            from flfalcon.install import extra_install_hint
+
             raise ImportError(
-                "TensorBoardLogger needs tensorboardX, which is not installed: pip install "
-                "tensorboardX (or CSVLogger, which needs nothing)"
+                "TensorBoardLogger needs tensorboardX, which is not installed: "
+                f"{extra_install_hint('tensorboard')} (or CSVLogger, which needs nothing)"
             ) from None
         self._summary_writer = SummaryWriter
         self.log_dir = Path(log_dir)

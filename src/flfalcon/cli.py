@@ -356,7 +356,9 @@ def cmd_tune(args) -> int:
     try:
         import optuna  # noqa: F401
     except ImportError:
-        raise UsageError("flfalcon tune needs Optuna: pip install 'flfalcon[tune]'") from None
+        from flfalcon.install import extra_install_hint
+
+        raise UsageError(f"flfalcon tune needs Optuna: {extra_install_hint('tune')}") from None
     from flfalcon.experiments.tuning import OBJECTIVE_TEXT, tune
 
     path = _experiment_path(args.experiment)

@@ -190,8 +190,10 @@ def zoo_hyperparameters(preset: str, env_id: str) -> dict[str, Any]:
     try:
         folder = resources.files("rl_zoo3") / "hyperparams"
     except ModuleNotFoundError:
+        from flfalcon.install import extra_install_hint
+
         raise ValueError(
-            "hyperparameters = 'rl-zoo3' needs rl-zoo3: pip install 'flfalcon[sb3]'"
+            f"hyperparameters = 'rl-zoo3' needs rl-zoo3: {extra_install_hint('sb3')}"
         ) from None
     path = folder / f"{algorithm.zoo_file}.yml"
     table = yaml.safe_load(path.read_text(encoding="utf-8"))

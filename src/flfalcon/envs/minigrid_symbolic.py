@@ -152,8 +152,10 @@ def make_symbolic_minigrid(env_id: str = "MiniGrid-Empty-5x5-v0", **kwargs) -> g
     try:
         import minigrid  # noqa: F401 - registers MiniGrid-* ids
     except ImportError as error:
+        from flfalcon.install import extra_install_hint
+
         raise ImportError(
-            "the MiniGrid environments need the minigrid package: pip install 'flfalcon[classic]'"
+            "the MiniGrid environments need the minigrid package: " + extra_install_hint("classic")
         ) from error
     # gymnasium.make("mod:Env-v0") imports mod: the id may come from a model file.
     if not isinstance(env_id, str) or ":" in env_id or env_id not in gym.registry:

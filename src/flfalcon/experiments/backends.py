@@ -445,9 +445,11 @@ def _import_ray():
     try:
         import ray
     except ImportError:
+        from flfalcon.install import extra_install_hint
+
         raise BackendUnavailable(
             "the ray backend needs Ray, which is not installed: install flfalcon[ray] "
-            "(pip install 'flfalcon[ray]')"
+            f"({extra_install_hint('ray')})"
         ) from None
     return ray
 

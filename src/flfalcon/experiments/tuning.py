@@ -288,8 +288,10 @@ def _zoo_sample(trial, preset: str, n_actions: int) -> dict[str, Any]:
     try:
         from rl_zoo3 import hyperparams_opt
     except ImportError:
+        from flfalcon.install import extra_install_hint
+
         raise ConfigError(
-            "tuning an sb3 system needs rl-zoo3: pip install 'flfalcon[sb3]'"
+            f"tuning an sb3 system needs rl-zoo3: {extra_install_hint('sb3')}"
         ) from None
     algo = _ZOO_ALGORITHM[preset]
     args = {"using_her_replay_buffer": False, "her_kwargs": {}}
