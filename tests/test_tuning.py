@@ -306,3 +306,17 @@ def test_tuned_settings_are_used_only_with_the_env_kwargs_they_were_tuned_with(
     data["systems"] = {"q": {"preset": "q-learning", "tuned": str(folder / "q-learning.toml")}}
     with pytest.raises(ConfigError, match="tuned with env kwargs .*4x4.*, not with"):
         parse_experiment(data)
+
+
+@pytest.mark.parametrize("name", ["study.journal", "trials.csv"])
+def test_a_link_in_the_study_folder_is_refused_and_its_target_untouched(tmp_path, name):
+    from flfalcon.files import LinkRefused
+
+    target = tmp_path / "elsewhere.txt"
+    target.write_text("keep me\n")
+    out = tmp_path / "study"
+    out.mkdir()
+    (out / name).symlink_to(target)
+    with pytest.raises(LinkRefused, match="symbolic link"):
+        _tune(out, n_trials=1)
+    assert target.read_text() == "keep me\n"

@@ -580,10 +580,21 @@ def _make_pruner(name: str):
     return optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=0)
 
 
-def _open_storage(storage: str):
-    """An Optuna storage from a URL, or a journal file from a path; one line if it cannot."""
+def _open_storage(storage: str, out: Path | None = None):
+    """An Optuna storage from a URL, or a journal file from a path; one line if it cannot.
+
+    A journal file inside the output directory ``out`` (the default) is refused if it, or a
+    folder between ``out`` and it, is a symbolic link: nothing is written through a link.
+    """
     import optuna
 
+    from flfalcon.files import check_no_link
+
+    if "://" not in storage and out is not None:
+        # Absolute, not resolved: resolving would follow the very link being looked for.
+        path, root = Path(os.path.abspath(storage)), Path(os.path.abspath(out))
+        if path.is_relative_to(root):
+            check_no_link(root, path)
     try:
         if "://" in storage:
             return optuna.storages.RDBStorage(storage)
@@ -601,7 +612,7 @@ def _load_or_create(setup: _Setup):
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    storage = _open_storage(setup.storage)
+    storage = _open_storage(setup.storage, setup.out)
     identity = setup.identity()
     sampler = _make_sampler(setup.sampler, setup.seed, len(setup.space.parameters))
     pruner = _make_pruner(setup.pruner)
@@ -1027,10 +1038,10 @@ def write_outputs(setup: _Setup, study) -> TuneReport:
 
     out = setup.out
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write(out / "trials.csv", _trials_csv(study))
+    atomic_write(out / "trials.csv", _trials_csv(study), inside=out)
     importances, why = _importances(study)
     if importances is not None:
-        atomic_write(out / "importances.csv", importances)
+        atomic_write(out / "importances.csv", importances, inside=out)
     states = [t.state for t in study.get_trials(deepcopy=False)]
     counts = {s: states.count(s) for s in (TrialState.COMPLETE, TrialState.PRUNED, TrialState.FAIL)}
     best = _best(study)
@@ -1061,6 +1072,7 @@ def write_outputs(setup: _Setup, study) -> TuneReport:
             settings_text(
                 e.system(setup.system.label).preset, e.env_id, e.env_kwargs, params, header, meta
             ),
+            inside=out,
         )
     lines = [f"# Study {setup.study_name}", ""] + [h for h in header] + [""]
     lines.append(
@@ -1075,7 +1087,7 @@ def write_outputs(setup: _Setup, study) -> TuneReport:
         for line in importances.splitlines()[1:]:
             k, v = line.split(",")
             lines.append(f"| {k} | {float(v):.3f} |")
-    atomic_write(out / "study.md", "\n".join(lines) + "\n")
+    atomic_write(out / "study.md", "\n".join(lines) + "\n", inside=out)
     return TuneReport(
         out=out,
         study_name=setup.study_name,
