@@ -320,3 +320,26 @@ def test_a_link_in_the_study_folder_is_refused_and_its_target_untouched(tmp_path
     with pytest.raises(LinkRefused, match="symbolic link"):
         _tune(out, n_trials=1)
     assert target.read_text() == "keep me\n"
+
+
+def test_a_study_whose_trials_all_tie_says_so_and_reports_no_importances(tmp_path, monkeypatch):
+    # As on MountainCar, where no run reaches the flag: every evaluation returns the same.
+    def constant(self, trial):
+        self.returns.append(-200.0)
+
+    monkeypatch.setattr(tuning._SeedRun, "advance_to", constant)
+    report = _tune(tmp_path, n_trials=3)
+    assert report.tied and report.best_value == -200.0
+    assert report.importances is None and not (tmp_path / "importances.csv").exists()
+    text = (tmp_path / "study.md").read_text()
+    assert "Every complete trial scored -200" in text
+    assert "not computed: every complete trial has the same objective" in text
+    calls = []
+
+    def rising(self, trial):  # every evaluation higher than the last: no two trials tie
+        calls.append(trial)
+        self.returns.append(float(len(calls)))
+
+    monkeypatch.setattr(tuning._SeedRun, "advance_to", rising)
+    varied = _tune(tmp_path / "varied", n_trials=3)
+    assert not varied.tied and varied.importances is not None

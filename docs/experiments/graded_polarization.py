@@ -3,6 +3,7 @@
     python docs/experiments/graded_polarization.py write DIR [--runs N] [--trials N]
     flfalcon run DIR/<environment>.toml --out OUT/<environment> --workers 1
     python docs/experiments/graded_polarization.py table OUT/<environment> [--first N]
+    python docs/experiments/graded_polarization.py suite OUT [OUT ...]
 
 ``write`` copies each shipped experiment file (``presets/classic/*.toml`` and ``minefield.toml``)
 into DIR with its systems replaced by :data:`CANDIDATES`: ``fl-falcon-polarizedq`` with one or
@@ -12,7 +13,10 @@ more of the parameters of :class:`~flfalcon.agents.FalconConfig` that grade its 
 environment seeds for run k. ``table`` prints, for each system of an output directory, the mean
 over runs of the return of the last ``window`` trials (the suite's "final return"; ``--first N``:
 the success rate of the first N trials instead, the minefield's "success at trial N") with a 95 %
-bootstrap interval, and the final node count.
+bootstrap interval, and the final node count. ``suite`` prints one table over the classic suite's
+environments: a row per system found in the output folders (each holding ``<environment>/``
+directories), with each final return marked ``+`` where its interval lies above random play's
+(``monte-carlo``) and ``=`` where it overlaps TD-FALCON's or lies above it.
 """
 
 from __future__ import annotations
@@ -114,6 +118,62 @@ def _bootstrap(values, resamples: int = 10000, seed: int = 0) -> tuple[float, fl
     return float(v.mean()), float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
 
 
+def final_returns(out: Path) -> dict[str, list[float]]:
+    """Each system's final return per run (the mean of the last ``window`` trials)."""
+    manifest = json.loads((out / "manifest.json").read_text(encoding="utf-8"))
+    window = int(manifest["experiment"]["protocol"]["window"])
+    found = {}
+    for folder in sorted(p for p in (out / "runs").iterdir() if p.is_dir()):
+        values = []
+        for run in sorted(folder.glob("run-*.csv")):
+            with run.open(encoding="utf-8") as f:
+                rows = list(csv.DictReader(f))
+            values.append(float(np.mean([float(r["episode_return"]) for r in rows[-window:]])))
+        if values:
+            found[folder.name] = values
+    return found
+
+
+#: The classic suite's environments, in the order of docs/classic.md.
+SUITE = (
+    "acrobot", "blackjack", "cartpole", "cliffwalking", "frozenlake4x4", "frozenlake8x8",
+    "minigrid", "mountaincar", "taxi",
+)  # fmt: skip
+
+
+def suite(outs: list[Path]) -> None:
+    """One markdown table: systems by rows, the suite's environments by columns."""
+    cells: dict[str, dict[str, tuple[float, float, float]]] = {}
+    runs: dict[str, set[int]] = {}
+    for env in SUITE:
+        for out in outs:
+            if not (out / env / "manifest.json").is_file():
+                continue
+            for label, values in final_returns(out / env).items():
+                cells.setdefault(label, {})[env] = _bootstrap(values)
+                runs.setdefault(label, set()).add(len(values))
+    baseline, reference = cells.get("monte-carlo", {}), cells.get("td-falcon", {})
+    print(f"| system | {' | '.join(SUITE)} | above random | as TD-FALCON |")
+    print("|---|" + "---:|" * (len(SUITE) + 2))
+    for label in sorted(cells, key=lambda x: (x in ("td-falcon", "monte-carlo"), x)):
+        row, above, level = [], 0, 0
+        for env in SUITE:
+            if env not in cells[label]:
+                row.append("–")
+                continue
+            mean, low, high = cells[label][env]
+            mark = ""
+            if env in baseline and label != "monte-carlo" and low > baseline[env][2]:
+                mark += "+"
+                above += 1
+            if env in reference and label != "td-falcon" and high >= reference[env][1]:
+                mark += "="
+                level += 1
+            row.append(f"{mean:,.2f} [{low:,.2f}, {high:,.2f}]{mark}")
+        print(f"| {label} | {' | '.join(row)} | {above} | {level} |")
+    print(f"\nRuns per cell: {sorted(set().union(*runs.values())) if runs else []}")
+
+
 def table(out: Path, first: int | None) -> None:
     manifest = json.loads((out / "manifest.json").read_text(encoding="utf-8"))
     window = int(manifest["experiment"]["protocol"]["window"]) if first is None else first
@@ -148,6 +208,8 @@ def main() -> None:
     t = sub.add_parser("table")
     t.add_argument("out", type=Path)
     t.add_argument("--first", type=int)
+    u = sub.add_parser("suite")
+    u.add_argument("outs", type=Path, nargs="+")
     args = parser.parse_args()
     if args.command == "write":
         labels = [c for c in args.candidates.split(",") if c]
@@ -155,6 +217,8 @@ def main() -> None:
         if unknown:
             parser.error(f"unknown candidates {unknown}; expected any of {', '.join(CANDIDATES)}")
         write(args.folder, labels, args.runs, args.trials)
+    elif args.command == "suite":
+        suite(args.outs)
     else:
         table(args.out, args.first)
 

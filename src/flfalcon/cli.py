@@ -386,6 +386,12 @@ def cmd_tune(args) -> int:
         f"{report.n_failed} failed trials in {report.storage}",
         file=sys.stderr,
     )
+    if report.tied:
+        print(
+            f"every complete trial scored {report.best_value:.6g}: the objective tells none of "
+            "the settings apart, and the settings file holds the first trial's",
+            file=sys.stderr,
+        )
     if report.best_value is not None:
         print(f"best objective {report.best_value:.6g} ({OBJECTIVE_TEXT})", file=sys.stderr)
         print(f"settings: {report.settings}", file=sys.stderr)

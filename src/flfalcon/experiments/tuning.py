@@ -759,6 +759,8 @@ class TuneReport:
     importances: Path | None
     summary: Path
     recovered: list[int] = field(default_factory=list)
+    #: Every complete trial scored the same: ``settings`` is the first one's, no better.
+    tied: bool = False
 
 
 def tune(
@@ -1012,6 +1014,8 @@ def _importances(study) -> tuple[str | None, str]:
     complete = [t for t in study.get_trials(deepcopy=False) if t.state == TrialState.COMPLETE]
     if len(complete) < 3:
         return None, f"{len(complete)} complete trial(s): too few for importances"
+    if _tied(study):  # Optuna would spread the importance evenly: a number that means nothing
+        return None, "not computed: every complete trial has the same objective"
     try:
         with _quiet_experimental():
             values = optuna.importance.get_param_importances(study)
@@ -1019,6 +1023,16 @@ def _importances(study) -> tuple[str | None, str]:
         return None, f"importances not computed: {str(e).splitlines()[0] if str(e) else e}"
     text = "parameter,importance\n" + "".join(f"{k},{v!r}\n" for k, v in values.items())
     return text, f"{len(complete)} complete trials"
+
+
+def _tied(study) -> bool:
+    """Whether two or more trials completed and all scored the same: the objective then tells
+    none of the settings apart (MountainCar where no run ever reaches the flag)."""
+    from optuna.trial import TrialState
+
+    values = {t.value for t in study.get_trials(deepcopy=False) if t.state == TrialState.COMPLETE}
+    complete = sum(t.state == TrialState.COMPLETE for t in study.get_trials(deepcopy=False))
+    return complete >= 2 and len(values) == 1
 
 
 def _best(study):
@@ -1079,6 +1093,15 @@ def write_outputs(setup: _Setup, study) -> TuneReport:
         f"Trials: {counts[TrialState.COMPLETE]} complete, {counts[TrialState.PRUNED]} pruned, "
         f"{counts[TrialState.FAIL]} failed. Importances: {why}."
     )
+    tied = _tied(study)
+    if tied:
+        lines += [
+            "",
+            f"**Every complete trial scored {best.value:.6g}**: the objective tells none of "
+            f"these settings apart, so best.toml holds the first trial's, trial {best.number}'s, "
+            "which are no better than any other's. A longer run, another objective or another "
+            "space may tell them apart.",
+        ]
     if best is not None:
         lines += ["", f"Best trial {best.number}: {best.value:.6g}", ""]
         lines += [f"- `{k}` = {v!r}" for k, v in sorted(best.params.items())]
@@ -1098,6 +1121,7 @@ def write_outputs(setup: _Setup, study) -> TuneReport:
         n_pruned=counts[TrialState.PRUNED],
         n_failed=counts[TrialState.FAIL],
         settings=settings,
+        tied=tied,
         trials_csv=out / "trials.csv",
         importances=out / "importances.csv" if importances is not None else None,
         summary=out / "study.md",
