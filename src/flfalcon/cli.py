@@ -133,6 +133,12 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--runs", type=_positive_int, help="runs per system (minefield: 20)")
     g.add_argument("--trials", type=_positive_int, help="trials per run (minefield: 2000)")
     g.add_argument(
+        "--timesteps",
+        type=_positive_int,
+        help="a budget of environment steps per run instead of trials (each run ends with the "
+        "trial in which its steps reach it)",
+    )
+    g.add_argument(
         "--agents",
         metavar="A,B,...",
         help="only these systems, by label (the preset names for minefield; see `flfalcon agents`)",
@@ -179,6 +185,12 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="accept more than 10,000,000 trials per run (refused otherwise, as a likely typo)",
     )
+    g.add_argument(
+        "--allow-many-timesteps",
+        action="store_true",
+        help="accept a budget of more than 10,000,000 steps per run (refused otherwise, as a "
+        "likely typo)",
+    )
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -190,7 +202,12 @@ def _run(experiment_path: Path, source: str, args) -> int:
     if args.agents is not None:
         agents = [a.strip() for a in args.agents.split(",") if a.strip()]
     experiment = experiment.with_changes(
-        runs=args.runs, trials=args.trials, seed=args.seed, systems=agents, quick=args.quick
+        runs=args.runs,
+        trials=args.trials,
+        seed=args.seed,
+        systems=agents,
+        quick=args.quick,
+        timesteps=args.timesteps,
     )
     out = (
         Path(args.out)
@@ -210,6 +227,7 @@ def _run(experiment_path: Path, source: str, args) -> int:
         source=source,
         allow_many_runs=args.allow_many_runs,
         allow_many_trials=args.allow_many_trials,
+        allow_many_timesteps=args.allow_many_timesteps,
     )
     print(
         f"done: {report.total} runs ({report.completed} new, {report.skipped} resumed) in "
@@ -250,6 +268,11 @@ def _run_classic(args) -> int:
         if args.out
         else Path("results") / ("classic" + ("-quick" if args.quick else ""))
     )
+    if args.timesteps is not None:
+        raise UsageError(
+            "reproduce classic takes --trials, not --timesteps (its tables and figures are by "
+            "trials); run one of its files with `flfalcon run FILE --timesteps N` instead"
+        )
     suite = classic_experiments()
     wanted = None
     if args.agents is not None:

@@ -1,14 +1,15 @@
 """Where runs execute: in this process, in a local process pool, or as Ray tasks.
 
 One task is one (system, run): it builds the environment and the agent, trains for the
-experiment's trials and returns the run's CSV text. A task is a pure function of its fields --
-the seeds come with it (see :mod:`flfalcon.experiments.seeds`) -- so every backend gives the
-same bytes. The driver writes the files: a Ray worker on another machine needs no access to the
-output directory.
+experiment's budget (trials, or environment steps) and returns the run's CSV text. A task is a
+pure function of its fields -- the seeds come with it (see :mod:`flfalcon.experiments.seeds`) --
+so every backend gives the same bytes. The driver writes the files: a Ray worker on another
+machine needs no access to the output directory.
 
-Workers report progress in batches (at most about four messages a second each), never per
-trial. A backend's ``run(tasks, progress)`` yields each :class:`TaskResult` as it arrives, in
-completion order; closing the generator (or Ctrl-C) stops every worker.
+Workers report progress (trials, or steps under a step budget) in batches (at most about four
+messages a second each), never per trial. A backend's ``run(tasks, progress)`` yields each
+:class:`TaskResult` as it arrives, in completion order; closing the generator (or Ctrl-C) stops
+every worker.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from flfalcon.agents.base import TrainingHistory
-from flfalcon.experiments.storage import csv_text
+from flfalcon.experiments.storage import budget_problem, csv_text
 
 __all__ = [
     "BackendUnavailable",
@@ -76,15 +77,30 @@ class Task:
     overrides: dict[str, Any]
     env_id: str
     env_kwargs: dict[str, Any]
-    trials: int
+    trials: int | None  # the budget in trials; None under a step budget (``timesteps``)
     env_seed: int
     agent_seed: int
     window: int = 100
-    #: Greedy evaluation (flfalcon.experiments.greedy): every ``eval_every`` trials (0: none),
-    #: ``eval_episodes`` episodes from seed ``eval_seed``.
+    #: Greedy evaluation (flfalcon.experiments.greedy): every ``eval_every`` trials, or every
+    #: ``eval_every_steps`` environment steps (both 0: none), ``eval_episodes`` episodes from
+    #: seed ``eval_seed``.
     eval_every: int = 0
     eval_episodes: int = 0
     eval_seed: int = 0
+    #: The budget in environment steps (``learn(total_timesteps=...)``); None: in trials.
+    timesteps: int | None = None
+    eval_every_steps: int = 0
+
+    @property
+    def evaluation(self):
+        """The run's :class:`~flfalcon.experiments.config.EvaluationSpec`, or None."""
+        from flfalcon.experiments.config import EvaluationSpec
+
+        if self.eval_every:
+            return EvaluationSpec(every=self.eval_every, episodes=self.eval_episodes)
+        if self.eval_every_steps:
+            return EvaluationSpec(every_steps=self.eval_every_steps, episodes=self.eval_episodes)
+        return None
 
     @property
     def key(self) -> tuple[str, int]:
@@ -106,6 +122,7 @@ class TaskResult:
     cpu_seconds: float = float("nan")  # CPU time of the worker process for this run
     eval_csv: str | None = field(default=None, repr=False)  # the greedy evaluations, if any
     final_eval_return: float | None = None
+    steps: int = 0  # environment steps of the run, all trials
 
     @property
     def key(self) -> tuple[str, int]:
@@ -127,15 +144,17 @@ def _make_agent(preset: str, env, seed: int, overrides: dict[str, Any]):
 
 
 class _Batcher:
-    """The ``learn`` callback: counts trials and hands them to ``report`` in batches."""
+    """The ``learn`` callback: counts trials (or, with ``steps``, environment steps) and hands
+    them to ``report`` in batches."""
 
-    def __init__(self, report: Callable[[int], None] | None) -> None:
+    def __init__(self, report: Callable[[int], None] | None, steps: bool = False) -> None:
         self.report = report
+        self.steps = steps
         self.unreported = 0
         self.last = time.monotonic()
 
     def __call__(self, record) -> None:
-        self.unreported += 1
+        self.unreported += int(record.steps) if self.steps else 1
         if self.report is not None and time.monotonic() - self.last >= PROGRESS_INTERVAL:
             self.flush()
 
@@ -167,7 +186,8 @@ def _driven_env(env):
 
 
 def run_task(task: Task, report: Callable[[int], None] | None = None) -> TaskResult:
-    """Train one system for one run and return its CSV; ``report(n)`` hears of trials done."""
+    """Train one system for one run and return its CSV; ``report(n)`` hears of trials done
+    (of steps done, under a step budget)."""
     import gymnasium as gym
 
     from flfalcon.envs import register_environments
@@ -181,13 +201,19 @@ def run_task(task: Task, report: Callable[[int], None] | None = None) -> TaskRes
     try:
         driven = _driven_env(env)
         agent = _make_agent(task.preset, driven, task.agent_seed, task.overrides)
-        batcher = _Batcher(report)
+        batcher = _Batcher(report, steps=task.timesteps is not None)
         callback = batcher
-        if task.eval_every:
+        if task.evaluation is not None:
             evaluator = _Evaluator(task, agent, batcher)
             callback = evaluator
         try:
-            history = agent.learn(driven, task.trials, callback=callback, seed=task.env_seed)
+            history = agent.learn(
+                driven,
+                trials=task.trials,
+                total_timesteps=task.timesteps,
+                callback=callback,
+                seed=task.env_seed,
+            )
         except ValueError as e:
             raise RunRefused(f"{task}: {e}") from None
         batcher.flush()
@@ -195,9 +221,11 @@ def run_task(task: Task, report: Callable[[int], None] | None = None) -> TaskRes
         env.close()
         if evaluator is not None:
             evaluator.close()
-    if len(history) != task.trials:
-        raise RunFailed(f"{task}: learn() returned {len(history)} trials, expected {task.trials}")
     records = list(history)
+    steps = sum(int(r.steps) for r in records)
+    problem = budget_problem([int(r.steps) for r in records], task.trials, task.timesteps)
+    if problem is not None:
+        raise RunFailed(f"{task}: learn() returned {problem}")
     tail = records[-task.window :]
     population = records[-1].code_population
     if isinstance(population, float) and math.isnan(population):
@@ -213,6 +241,7 @@ def run_task(task: Task, report: Callable[[int], None] | None = None) -> TaskRes
         cpu_seconds=time.process_time() - cpu_started,
         eval_csv=None if evaluator is None else evaluator.csv(),
         final_eval_return=None if evaluator is None else evaluator.rows[-1]["mean_return"],
+        steps=steps,
     )
 
 
@@ -226,18 +255,24 @@ class _Evaluator:
         from flfalcon.experiments.greedy import EvaluationSpec
 
         self.task, self.agent, self.then = task, agent, then
-        spec = EvaluationSpec(task.eval_every, task.eval_episodes)
-        self.checkpoints = set(spec.checkpoints(task.trials))
+        self.spec: EvaluationSpec = task.evaluation
         self.env = gym.make(task.env_id, **task.env_kwargs)
         self.trials = self.steps = 0
         self.rows: list[dict] = []
 
+    def _last(self) -> bool:
+        """Whether the trial just counted is the run's last (``learn`` stops after it)."""
+        if self.task.timesteps is not None:
+            return self.steps >= self.task.timesteps
+        return self.trials >= self.task.trials
+
     def __call__(self, record):
         from flfalcon.experiments.greedy import evaluate_greedy
 
+        before = self.steps
         self.trials += 1
         self.steps += int(record.steps)
-        if self.trials in self.checkpoints:
+        if self.spec.due(self.trials, before, self.steps) or self._last():
             self.rows.append(
                 evaluate_greedy(
                     self.agent,

@@ -13,7 +13,11 @@ user's own. The schema, with the shipped defaults::
 
     [protocol]
     runs = 20
-    trials = 2000
+    trials = 2000                           # the budget of every run, in trials; or instead
+    # timesteps = 500000                    # a budget in environment steps (exactly one of
+                                            # trials and timesteps): a run ends after the
+                                            # trial in which its steps reach it, so no trial
+                                            # is cut and runs differ in their trials
     window = 100                            # moving window of every curve and summary rate
     seed = 2015                             # experiment seed; every run's seeds derive from it
 
@@ -42,12 +46,24 @@ user's own. The schema, with the shipped defaults::
 
     [quick]                                 # what --quick changes
     runs = 2
-    trials = 300
+    trials = 300                            # or timesteps = N: --quick's budget, of
+                                            # either kind whatever the protocol's
 
     [evaluation]                            # optional: greedy evaluation during each run
     every = 10                              # trials between evaluations (and the last trial)
+    # every_steps = 5000                    # or instead: after the trial in which the
+                                            # run's steps first reach each multiple of it
+                                            # (and after the last trial); exactly one of
+                                            # every and every_steps
     episodes = 10                           # greedy episodes per evaluation, on seeds of
                                             # their own (flfalcon.experiments.greedy)
+
+A step budget (``timesteps``) gives every system the same environment steps, so systems whose
+trials differ in length are compared at equal experience; each run then has trials of its own
+number. The summary's success rates at ``[summary].checkpoints`` (trials) are taken over the
+runs that reach each checkpoint (its ``n`` says how many), the final cells over each run's last
+trial (``at = "last"``); the figures draw against environment steps (see
+:mod:`flfalcon.experiments.plotting`).
 
 Unknown keys are refused, so a typo never silently falls back to a default.
 
@@ -67,6 +83,7 @@ import json
 import math
 import re
 import sys
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
 from importlib import resources
 from pathlib import Path
@@ -145,17 +162,54 @@ def paper_name(preset: str) -> str:
 
 @dataclass(frozen=True)
 class EvaluationSpec:
-    """The ``[evaluation]`` table: every ``every`` trials, ``episodes`` greedy episodes."""
+    """The ``[evaluation]`` table: every ``every`` trials, or every ``every_steps`` environment
+    steps (exactly one of the two), ``episodes`` greedy episodes."""
 
-    every: int
+    every: int | None = None
     episodes: int = 10
+    every_steps: int | None = None
+
+    def __post_init__(self) -> None:
+        if (self.every is None) == (self.every_steps is None):
+            raise ConfigError(
+                "evaluation needs exactly one of every (trials) and every_steps (environment "
+                f"steps), got {'both' if self.every is not None else 'neither'}"
+            )
 
     def checkpoints(self, trials: int) -> list[int]:
-        """The trials after which the run is evaluated: multiples of ``every``, and the last."""
+        """The trials after which a run of ``trials`` trials is evaluated, with ``every``:
+        multiples of ``every``, and the last."""
+        if self.every is None:
+            raise ValueError("checkpoints() needs every; with every_steps, run_checkpoints()")
         points = list(range(self.every, trials + 1, self.every))
         if not points or points[-1] != trials:
             points.append(trials)
         return points
+
+    def due(self, trial: int, steps_before: int, steps: int) -> bool:
+        """Whether the run is evaluated after trial ``trial`` (1-based), which took its step
+        count from ``steps_before`` to ``steps``: with ``every``, when ``trial`` is a multiple of
+        it; with ``every_steps``, when the trial reached a multiple of it first (one evaluation
+        however many multiples the trial passed). The last trial is evaluated besides."""
+        if self.every is not None:
+            return trial % self.every == 0
+        return steps // self.every_steps > steps_before // self.every_steps
+
+    def run_checkpoints(self, steps: Sequence[int]) -> list[int]:
+        """The trials after which a run whose trials took ``steps`` steps each was evaluated:
+        those :meth:`due`, and the last."""
+        points, total = [], 0
+        for trial, n in enumerate(steps, start=1):
+            before, total = total, total + int(n)
+            if self.due(trial, before, total) or trial == len(steps):
+                points.append(trial)
+        return points
+
+    def to_dict(self) -> dict[str, int]:
+        """The table as the file gives it (only the key of the kind given)."""
+        if self.every is not None:
+            return {"every": self.every, "episodes": self.episodes}
+        return {"every_steps": self.every_steps, "episodes": self.episodes}
 
 
 @dataclass(frozen=True)
@@ -198,7 +252,7 @@ class Experiment:
     env_kwargs: dict[str, Any]
     systems: tuple[SystemSpec, ...]
     runs: int
-    trials: int
+    trials: int | None  # the budget in trials; None under a step budget
     window: int
     seed: int
     figures: tuple[FigureSpec, ...] = ()
@@ -206,6 +260,18 @@ class Experiment:
     description: str = ""
     quick: dict[str, int] = field(default_factory=dict)
     evaluation: EvaluationSpec | None = None
+    timesteps: int | None = None  # the budget in environment steps; None under a trial budget
+
+    @property
+    def budget_text(self) -> str:
+        """The budget of a run, e.g. ``"2000 trials"`` or ``"50000 steps"``."""
+        return f"{self.trials} trials" if self.timesteps is None else f"{self.timesteps} steps"
+
+    @property
+    def last_at(self) -> str:
+        """The summary's ``at`` of a run's final cells: the trial budget, or ``"last"`` (each
+        run's last trial) under a step budget."""
+        return str(self.trials) if self.timesteps is None else "last"
 
     @property
     def labels(self) -> tuple[str, ...]:
@@ -224,19 +290,30 @@ class Experiment:
         seed: int | None = None,
         systems: list[str] | None = None,
         quick: bool = False,
+        timesteps: int | None = None,
     ) -> Experiment:
-        """This experiment with command-line changes: ``--quick`` first, then explicit values."""
+        """This experiment with command-line changes: ``--quick`` first, then explicit values.
+
+        A budget given (``trials``, ``timesteps``, or ``[quick]``'s) replaces the file's, of
+        either kind: ``--timesteps`` turns a trial file into a step-budget one.
+        """
+        if trials is not None and timesteps is not None:
+            raise ConfigError(
+                f"--trials ({trials!r}) and --timesteps ({timesteps!r}) are two budgets; give one"
+            )
         exp = self
         if quick:
-            exp = replace(
-                exp,
-                runs=int(exp.quick.get("runs", exp.runs)),
-                trials=int(exp.quick.get("trials", exp.trials)),
-            )
+            exp = replace(exp, runs=int(exp.quick.get("runs", exp.runs)))
+            if "trials" in exp.quick:
+                exp = replace(exp, trials=int(exp.quick["trials"]), timesteps=None)
+            elif "timesteps" in exp.quick:
+                exp = replace(exp, trials=None, timesteps=int(exp.quick["timesteps"]))
         if runs is not None:
             exp = replace(exp, runs=_positive_int("--runs", runs))
         if trials is not None:
-            exp = replace(exp, trials=_positive_int("--trials", trials))
+            exp = replace(exp, trials=_positive_int("--trials", trials), timesteps=None)
+        if timesteps is not None:
+            exp = replace(exp, trials=None, timesteps=_positive_int("--timesteps", timesteps))
         if seed is not None:
             exp = replace(exp, seed=_seed("--seed", seed))
         if systems is not None:
@@ -265,11 +342,15 @@ class Experiment:
             "preset": s.preset,
             "overrides": s.overrides,
             "parameters": resolved_parameters(s.preset, s.overrides, self.env_id),
-            "trials": self.trials,
             "seed": self.seed,
         }
+        # Each key only when set, so the runs of a trial budget keep their fingerprint.
+        if self.timesteps is None:
+            defining["trials"] = self.trials
+        else:
+            defining["timesteps"] = self.timesteps
         if self.evaluation is not None:  # absent otherwise: older runs keep their fingerprint
-            defining["evaluation"] = asdict(self.evaluation)
+            defining["evaluation"] = self.evaluation.to_dict()
         return hashlib.sha256(canonical_text(defining).encode()).hexdigest()[:16]
 
     def to_dict(self) -> dict[str, Any]:
@@ -280,7 +361,11 @@ class Experiment:
             "environment": {"id": self.env_id, "kwargs": copy.deepcopy(self.env_kwargs)},
             "protocol": {
                 "runs": self.runs,
-                "trials": self.trials,
+                **(
+                    {"trials": self.trials}
+                    if self.timesteps is None
+                    else {"timesteps": self.timesteps}
+                ),
                 "window": self.window,
                 "seed": self.seed,
             },
@@ -301,7 +386,7 @@ class Experiment:
             "quick": dict(self.quick),
         }
         if self.evaluation is not None:
-            data["evaluation"] = asdict(self.evaluation)
+            data["evaluation"] = self.evaluation.to_dict()
         return data
 
 
@@ -577,10 +662,23 @@ def _summary(table: Any) -> SummarySpec:
     )
 
 
+def _one_of(table: dict[str, Any], where: str, first: str, second: str) -> str:
+    """Which of the two keys ``table`` gives; a :class:`ConfigError` naming both if it gives
+    neither or both."""
+    given = [k for k in (first, second) if k in table]
+    if len(given) != 1:
+        raise ConfigError(
+            f"{where} needs exactly one of {where}.{first} and {where}.{second}, got "
+            + ("both" if given else "neither")
+        )
+    return given[0]
+
+
 def _evaluation(table: Any) -> EvaluationSpec:
-    _check_keys(table, {"every", "episodes"}, "evaluation", required={"every"})
+    _check_keys(table, {"every", "every_steps", "episodes"}, "evaluation")
+    key = _one_of(table, "evaluation", "every", "every_steps")
     return EvaluationSpec(
-        every=_positive_int("evaluation.every", table["every"]),
+        **{key: _positive_int(f"evaluation.{key}", table[key])},
         episodes=_positive_int("evaluation.episodes", table.get("episodes", 10)),
     )
 
@@ -620,10 +718,15 @@ def parse_experiment(data: dict[str, Any], default_name: str = "experiment") -> 
 
     protocol = data["protocol"]
     _check_keys(
-        protocol, {"runs", "trials", "window", "seed"}, "protocol", required={"runs", "trials"}
+        protocol, {"runs", "trials", "timesteps", "window", "seed"}, "protocol", required={"runs"}
     )
     runs = _positive_int("protocol.runs", protocol["runs"])
-    trials = _positive_int("protocol.trials", protocol["trials"])
+    budget = _one_of(protocol, "protocol", "trials", "timesteps")
+    trials = timesteps = None
+    if budget == "trials":
+        trials = _positive_int("protocol.trials", protocol["trials"])
+    else:
+        timesteps = _positive_int("protocol.timesteps", protocol["timesteps"])
     window = _positive_int("protocol.window", protocol.get("window", 100))
     seed = _seed("protocol.seed", protocol.get("seed", 0))
 
@@ -651,7 +754,9 @@ def parse_experiment(data: dict[str, Any], default_name: str = "experiment") -> 
                 )
 
     quick = data.get("quick", {})
-    _check_keys(quick, {"runs", "trials"}, "quick")
+    _check_keys(quick, {"runs", "trials", "timesteps"}, "quick")
+    if "trials" in quick and "timesteps" in quick:
+        raise ConfigError("quick needs at most one of quick.trials and quick.timesteps, got both")
     quick = {k: _positive_int(f"quick.{k}", v) for k, v in quick.items()}
 
     return Experiment(
@@ -668,6 +773,7 @@ def parse_experiment(data: dict[str, Any], default_name: str = "experiment") -> 
         summary=_summary(data.get("summary", {})),
         quick=quick,
         evaluation=evaluation,
+        timesteps=timesteps,
     )
 
 
@@ -819,8 +925,9 @@ def config_differences(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
     """What changed between two ``Experiment.to_dict()`` results, in the parts that define results.
 
     Each entry reads ``"protocol.trials: 2000 -> 300"``. Systems added or removed, and changed
-    environment arguments, presets, overrides, runs, trials or seed all count; the figures, the
-    summary settings, the window and the names do not, as they only change how results are shown.
+    environment arguments, presets, overrides, runs, the budget (trials or timesteps) or seed all
+    count; the figures, the summary settings, the window and the names do not, as they only
+    change how results are shown.
     """
     a, b = _flatten(_result_defining(old)), _flatten(_result_defining(new))
     changes = []

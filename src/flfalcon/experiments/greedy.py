@@ -1,11 +1,19 @@
-"""Periodic greedy evaluation of a run: every ``every`` trials, ``episodes`` episodes with
-exploration off, on evaluation seeds of the run's own.
+"""Periodic greedy evaluation of a run: every ``every`` trials (or every ``every_steps``
+environment steps), ``episodes`` episodes with exploration off, on evaluation seeds of the
+run's own.
 
 An experiment file asks for it with an ``[evaluation]`` table::
 
     [evaluation]
     every = 10          # trials between two evaluations (the last trial is always evaluated)
     episodes = 10       # greedy episodes per evaluation
+
+or, to evaluate by experience rather than by episodes, ``every_steps = 5000`` in place of
+``every``: the run is evaluated after the trial in which its training steps first reach each
+multiple of 5,000 (a trial is never cut, so the evaluation comes at the end of that trial, and a
+trial that passes two multiples gives one evaluation), and after its last trial (under a step
+budget, the trial in which the steps reach the budget). Each row records the trial and the
+steps at which it was taken.
 
 Each evaluation runs :func:`flfalcon.evaluate_policy` (``deterministic=True``) on a second
 environment made like the training one, on a copy of the agent, so the training run is the

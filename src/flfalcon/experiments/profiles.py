@@ -127,11 +127,36 @@ def experiment_profile_png(
     )
 
 
+def _eval_by_steps(data: list[dict[str, np.ndarray]]):
+    """The runs' evaluation returns against training steps, where every run has been evaluated
+    (from the latest first evaluation to the earliest last): ``(steps, runs x points)``, each
+    run's value that of its last evaluation by then."""
+    from flfalcon.experiments.summary import held_values
+
+    start = max(int(d["eval_steps"][0]) for d in data)
+    stop = max(start, min(int(d["eval_steps"][-1]) for d in data))
+    grid = np.unique(
+        np.concatenate(
+            [d["eval_steps"][(d["eval_steps"] >= start) & (d["eval_steps"] <= stop)] for d in data]
+            + [[start, stop]]
+        )
+    ).astype(float)
+    return grid, np.stack([held_values(d["eval_steps"], d["eval_return"], grid) for d in data])
+
+
 def eval_curve_png(experiment, figure, runs: dict[str, list[dict[str, np.ndarray]]]) -> bytes:
     """The greedy evaluation's mean return against training trials: the mean over runs, the
-    band +-1 standard deviation (``band = "std"``) or the 95 % interval of the mean."""
+    band +-1 standard deviation (``band = "std"``) or the 95 % interval of the mean.
+
+    Under a step budget, or with ``every_steps``, the runs' evaluations fall at trials (and
+    steps) of their own: the curve is drawn against training steps instead, each run holding the
+    return of its last evaluation, over the steps where every run has been evaluated.
+    """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+
+    ev = experiment.evaluation
+    by_steps = experiment.timesteps is not None or ev.every_steps is not None
 
     fig = Figure(figsize=(8, 5.2), dpi=120)
     FigureCanvasAgg(fig)
@@ -142,29 +167,41 @@ def eval_curve_png(experiment, figure, runs: dict[str, list[dict[str, np.ndarray
         if not data:
             continue
         counts.append(len(data))
-        x = data[0]["eval_trial"]
-        stack = np.stack([d["eval_return"] for d in data])
+        if by_steps:
+            x, stack = _eval_by_steps(data)
+            drawn, fill = {"drawstyle": "steps-post"}, {"step": "post"}
+        else:
+            x = data[0]["eval_trial"]
+            stack = np.stack([d["eval_return"] for d in data])
+            drawn, fill = {"marker": "."}, {}
         mean = stack.mean(axis=0)
-        ax.plot(x, mean, color=color, linewidth=1.4, marker=".", label=system.name)
+        ax.plot(x, mean, color=color, linewidth=1.4, label=system.name, **drawn)
         if len(data) > 1:
             sd = stack.std(axis=0, ddof=1)
             half = sd if figure.band == "std" else 1.96 * sd / np.sqrt(len(data))
-            ax.fill_between(x, mean - half, mean + half, color=color, alpha=0.15, linewidth=0)
-    ax.set_xlabel("Training trial")
+            ax.fill_between(
+                x, mean - half, mean + half, color=color, alpha=0.15, linewidth=0, **fill
+            )
+    ax.set_xlabel("Training steps" if by_steps else "Training trial")
     ax.set_ylabel(figure.ylabel)
-    ax.set_xlim(0, experiment.trials)
+    if by_steps:
+        ax.set_xlim(left=0)
+    else:
+        ax.set_xlim(0, experiment.trials)
     if figure.title:
         ax.set_title(figure.title)
     ax.grid(True, alpha=0.3)
     if counts:
         ax.legend(fontsize=8, loc="best")
     band = "±1 std over runs" if figure.band == "std" else "95 % CI of the mean"
-    ev = experiment.evaluation
+    every = f"{ev.every} trials" if ev.every is not None else f"{ev.every_steps} steps"
     fig.text(
         0.01,
         0.01,
-        f"Greedy evaluation every {ev.every} trials: mean return of {ev.episodes} episodes "
-        f"with exploration off, averaged over {max(counts, default=0)} runs. Band: {band}.",
+        f"Greedy evaluation every {every}: mean return of {ev.episodes} episodes "
+        f"with exploration off, averaged over {max(counts, default=0)} runs"
+        + (", each held until the next" if by_steps else "")
+        + f". Band: {band}.",
         fontsize=7,
         color="0.3",
     )

@@ -64,6 +64,7 @@ from flfalcon.experiments.storage import (
     RunLog,
     atomic_write,
     read_manifest,
+    read_run,
     read_run_log,
     remove_stale_temporaries,
     run_path,
@@ -96,6 +97,9 @@ MAX_RUNS = 10_000
 #: Most trials per run without ``allow_many_trials`` (the shipped experiments use at most
 #: 5,000): more is likely a typo, and a run holds its trials' records in memory until it ends.
 MAX_TRIALS = 10_000_000
+#: Most environment steps per run under a step budget without ``allow_many_timesteps``: more is
+#: likely a typo (a run of one-step trials holds as many records as :data:`MAX_TRIALS`).
+MAX_TIMESTEPS = 10_000_000
 
 #: Relative cost of one trial, by preset, for scheduling the slowest systems first (a task
 #: queue fed longest-first keeps both cores busy until the end). Rough measurements on the
@@ -304,9 +308,11 @@ class TaskPlan:
                     env_seed=seeds.env_seed,
                     agent_seed=seeds.agent_seed,
                     window=e.window,
-                    eval_every=evaluation.every if evaluation else 0,
+                    eval_every=(evaluation.every or 0) if evaluation else 0,
                     eval_episodes=evaluation.episodes if evaluation else 0,
                     eval_seed=_eval_seed(e, k) if evaluation else 0,
+                    timesteps=e.timesteps,
+                    eval_every_steps=(evaluation.every_steps or 0) if evaluation else 0,
                 )
 
 
@@ -495,8 +501,8 @@ def _verify_stored(
 
     A run CSV counts as complete if its SHA-256 matches its run-log record and the record's
     fingerprint is this configuration's, or, when it has no record (a directory from an older
-    flfalcon, or a lost log), if it parses in full with the experiment's trials; such a run is
-    then recorded in the log.
+    flfalcon, or a lost log), if it parses in full with the trials the experiment's budget makes;
+    such a run is then recorded in the log.
     """
     done: set[tuple[str, int]] = set()
     damaged: list[Path] = []
@@ -506,7 +512,7 @@ def _verify_stored(
             if k > experiment.runs:
                 continue
             record = records.get((s.label, k))
-            problem = verify_run(path, experiment.trials, record, fingerprint)
+            problem = verify_run(path, experiment.trials, record, fingerprint, experiment.timesteps)
             if problem is None and experiment.evaluation is not None:
                 problem = _eval_problem(out, experiment, s.label, k, record)
             if problem is None:
@@ -539,9 +545,10 @@ def _eval_problem(
         return None
     try:
         trials = read_eval(path)["trial"].tolist()
+        steps = read_run(run_path(out, label, k))["steps"].tolist()
     except DamagedFile as e:
         return str(e)
-    if trials != experiment.evaluation.checkpoints(experiment.trials):
+    if trials != experiment.evaluation.run_checkpoints(steps):
         return "its evaluation file does not hold the evaluation checkpoints"
     return None
 
@@ -565,6 +572,11 @@ def _run_record(
         "env_seed": seeds.env_seed,
         "agent_seed": seeds.agent_seed,
     }
+    if experiment.timesteps is not None:  # the budget, and the trials and steps it made
+        steps = read_run(path)["steps"] if result is None else None
+        record["timesteps"] = experiment.timesteps
+        record["trials"] = result.trials if result is not None else len(steps)
+        record["steps"] = result.steps if result is not None else int(steps.sum())
     if experiment.evaluation is not None:
         epath = eval_path(out, label, k)
         record["eval_file"] = str(epath.relative_to(out))
@@ -637,14 +649,16 @@ def run_experiment(
     start_method: str = "spawn",
     allow_many_runs: bool = False,
     allow_many_trials: bool = False,
+    allow_many_timesteps: bool = False,
 ) -> RunReport:
     """Run (or resume) ``experiment`` into ``out``; see the module docstring.
 
     Raises :class:`ConfigError` (bad experiment, or :class:`ConfigChanged`, or ``out`` in use by
     another process), :class:`ExperimentInterrupted` on Ctrl-C, SIGTERM or SIGHUP, and
     :class:`RunFailed` if a run raises. More than :data:`MAX_RUNS` runs per system are refused
-    unless ``allow_many_runs``, and more than :data:`MAX_TRIALS` trials per run unless
-    ``allow_many_trials``.
+    unless ``allow_many_runs``, more than :data:`MAX_TRIALS` trials per run unless
+    ``allow_many_trials``, and a step budget of more than :data:`MAX_TIMESTEPS` steps unless
+    ``allow_many_timesteps``.
     """
     started = time.perf_counter()
     say = log or (lambda message: print(message, file=sys.stderr))
@@ -654,10 +668,20 @@ def run_experiment(
             f"{experiment.runs} runs per system is more than the limit of {MAX_RUNS:,}; pass "
             "--allow-many-runs (allow_many_runs=True) if you mean it"
         )
-    if experiment.trials > MAX_TRIALS and not allow_many_trials:
+    if experiment.trials is not None and experiment.trials > MAX_TRIALS and not allow_many_trials:
         raise ConfigError(
             f"{experiment.trials} trials per run is more than the limit of {MAX_TRIALS:,}; pass "
             "--allow-many-trials (allow_many_trials=True) if you mean it"
+        )
+    if (
+        experiment.timesteps is not None
+        and experiment.timesteps > MAX_TIMESTEPS
+        and not allow_many_timesteps
+    ):
+        raise ConfigError(
+            f"{experiment.timesteps} timesteps per run is more than the limit of "
+            f"{MAX_TIMESTEPS:,}; pass --allow-many-timesteps (allow_many_timesteps=True) if you "
+            "mean it"
         )
     validate_experiment(experiment)
     make_backend(backend, workers, ray_address, start_method)  # fails now if it cannot work
@@ -722,7 +746,7 @@ def _run_locked(
         runner = make_backend(backend, n_workers, ray_address, start_method)
         say(
             f"{experiment.name}: {len(experiment.systems)} systems x {experiment.runs} runs x "
-            f"{experiment.trials} trials -> {out} ({runner.name} backend"
+            f"{experiment.budget_text} -> {out} ({runner.name} backend"
             + (f", {runner.workers} workers)" if getattr(runner, "workers", None) else ")")
         )
         if discarded:
@@ -782,9 +806,10 @@ def _run_locked(
         if progress and plan:
             from tqdm.auto import tqdm
 
+            in_steps = experiment.timesteps is not None
             bar = tqdm(
-                total=len(plan) * experiment.trials,
-                unit="trial",
+                total=len(plan) * (experiment.timesteps if in_steps else experiment.trials),
+                unit="step" if in_steps else "trial",
                 desc=experiment.name,
                 smoothing=0.05,
                 mininterval=0.5,
@@ -811,7 +836,13 @@ def _run_locked(
                     )
                     done.add((result.label, result.run))
                     report.completed += 1
-                    done_trials += result.trials
+                    # Steps past the budget (the last trial's rest) are not counted: the bar
+                    # ends at its total.
+                    done_trials += (
+                        result.trials
+                        if experiment.timesteps is None
+                        else min(result.steps, experiment.timesteps)
+                    )
                     if bar is not None:
                         bar.update(max(0, done_trials - bar.n))  # Ray may report after the result
                         bar.set_postfix_str(

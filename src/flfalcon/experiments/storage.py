@@ -30,7 +30,7 @@ import json
 import math
 import os
 import re
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -197,8 +197,34 @@ def _success_column(values) -> np.ndarray:
 STALE_RECORD = "its record in runs.jsonl is of a run made under another configuration"
 
 
+def budget_problem(steps: Sequence[int], trials: int | None, timesteps: int | None) -> str | None:
+    """What is wrong with a run whose trials took ``steps`` steps each, for a budget of
+    ``trials`` trials or of ``timesteps`` steps (the other None); None if it is the run that
+    budget makes.
+
+    A trial budget makes exactly its trials; a step budget of ``N`` makes the trials up to the
+    one in which the steps reach ``N``: at least ``N`` steps in all, fewer before the last trial.
+    """
+    n = len(steps)
+    if timesteps is None:
+        return None if n == trials else f"it holds {n} trials, expected {trials}"
+    total = int(sum(steps))
+    if total < timesteps:
+        return f"its {n} trials take {total} steps, expected at least {timesteps}"
+    if total - int(steps[-1]) >= timesteps:
+        return (
+            f"its first {n - 1} trials already take {total - int(steps[-1])} steps, expected "
+            f"it to end with the trial that reaches {timesteps}"
+        )
+    return None
+
+
 def verify_run(
-    path: Path, trials: int, record: dict[str, Any] | None, fingerprint: str | None = None
+    path: Path,
+    trials: int | None,
+    record: dict[str, Any] | None,
+    fingerprint: str | None = None,
+    timesteps: int | None = None,
 ) -> str | None:
     """Why the run CSV at ``path`` cannot be trusted as a complete run, or None if it can.
 
@@ -206,7 +232,9 @@ def verify_run(
     (the configuration's, :meth:`Experiment.fingerprint`), so must the record's: a record of a
     run made under another configuration (a CSV copied back from ``discarded/``, whose old
     record is still in the log) vouches for nothing. Without a record (an older result
-    directory) the file must parse in full and hold ``trials`` rows.
+    directory) the file must parse in full and hold ``trials`` rows, or, under a step budget
+    of ``timesteps`` (then ``trials`` is None), the trials that budget makes
+    (:func:`budget_problem`).
     """
     try:
         if record is not None:
@@ -216,15 +244,20 @@ def verify_run(
                     f"(fingerprint {str(record.get('fingerprint'))[:16]!r}, this one's is "
                     f"{fingerprint!r})"
                 )
-            if sha256_of(path) != record.get("sha256") or record.get("trials") != trials:
+            budget_differs = (
+                record.get("trials") != trials
+                if timesteps is None
+                else record.get("timesteps") != timesteps
+            )
+            if sha256_of(path) != record.get("sha256") or budget_differs:
                 return "its SHA-256 differs from the one recorded in runs.jsonl"
             return None
-        n = len(read_run(path)["trial"])
+        steps = read_run(path)["steps"]
     except OSError as e:
         return e.strerror or str(e)
     except DamagedFile as e:
         return str(e).split(": damaged ", 1)[-1].strip("()")
-    return None if n == trials else f"it holds {n} trials, expected {trials}"
+    return budget_problem(steps.tolist(), trials, timesteps)
 
 
 def count_rows(path: Path) -> int:

@@ -18,6 +18,14 @@ Definitions (window ``w`` is the experiment's window, 100 for the minefield):
   NA in the CSV and "–" in the table.
 - A NaN in a run's column means the column has no meaning for that system (a deep-RL learner's
   code population or exploitation rate); such runs are left out of that cell, which reads NA.
+- **Under a step budget** (``[protocol] timesteps``) each run has trials of its own number. A
+  checkpoint's success rate is taken over the runs that reach that trial [choice: a run that
+  ends earlier has no rate there, and counting it as anything would make one up]; ``n`` says
+  how many did, ``runs`` how many there are, and a checkpoint no run of any system reaches is
+  left out. The final cells (``at = "last"``) are at each run's own last trial: the windowed
+  success rate there, the code population, the exploitation rate, the last greedy evaluation.
+  Two more cells give each system's ``trials`` and ``steps`` per run. First trials reaching a
+  rate are per run, as with a trial budget (a run that ends before reaching it counts as never).
 - For each: the mean over runs, the sample standard deviation (``ddof=1``; NA for one run) and a
   95 % percentile bootstrap interval of the mean ([choice] 10,000 resamples, drawn from a
   generator seeded with the experiment seed, fresh for every cell, so the numbers are
@@ -51,6 +59,7 @@ __all__ = [
     "SummaryRow",
     "bootstrap_interval",
     "first_trial_reaching",
+    "held_values",
     "load_runs",
     "moving_mean",
     "summarize",
@@ -71,6 +80,14 @@ def moving_mean(values: np.ndarray, window: int) -> np.ndarray:
     t = np.arange(1, x.size + 1)
     start = np.maximum(t - window, 0)
     return (csum[t] - csum[start]) / (t - start)
+
+
+def held_values(ends: np.ndarray, values: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """A run's ``values`` (one per trial ending at step ``ends``) read at step counts ``grid``:
+    the value of the last trial that had ended by each (NaN before the first)."""
+    index = np.searchsorted(ends, grid, side="right") - 1
+    out = np.asarray(values, dtype=float)[np.maximum(index, 0)]
+    return np.where(index >= 0, out, np.nan)
 
 
 def _window_counts(success: np.ndarray, window: int) -> np.ndarray:
@@ -164,6 +181,8 @@ class SummaryRow:
     iqm: Estimate | None = None
     #: Runs whose success is known in every trial, for a first-trial cell (None: all of them).
     known_runs: int | None = None
+    #: Under a step budget, the runs long enough to reach a checkpoint cell's trial (None: all).
+    reached_runs: int | None = None
 
     @property
     def success_unknown(self) -> bool:
@@ -175,8 +194,8 @@ def load_runs(out: Path, experiment: Experiment) -> dict[str, list[dict[str, np.
     """The complete run CSVs of every system, in run order (missing runs are skipped).
 
     A run CSV that does not match its checksum in ``runs.jsonl`` (or, without one, does not
-    parse with the experiment's trials) raises :class:`DamagedFile`: a summary never silently
-    leaves out, or takes in, a damaged run.
+    parse with the trials the experiment's budget makes) raises :class:`DamagedFile`: a summary
+    never silently leaves out, or takes in, a damaged run.
     """
     out = Path(out)
     stored = {
@@ -190,7 +209,7 @@ def load_runs(out: Path, experiment: Experiment) -> dict[str, list[dict[str, np.
         fingerprint = experiment.fingerprint(system.label)
         for k, path in stored[system.label]:
             record = records.get((system.label, k))
-            problem = verify_run(path, experiment.trials, record, fingerprint)
+            problem = verify_run(path, experiment.trials, record, fingerprint, experiment.timesteps)
             if problem is not None:
                 raise DamagedFile(
                     f"{path.relative_to(out)} in {out} is damaged ({problem}); run the "
@@ -230,8 +249,17 @@ def _finite(values: list[float]) -> list[float]:
     return [float(v) for v in values if math.isfinite(v)]
 
 
-def checkpoints_of(experiment: Experiment) -> list[int]:
-    """The summary's checkpoints within the run, plus the last trial."""
+def checkpoints_of(
+    experiment: Experiment, runs: dict[str, list[dict[str, np.ndarray]]] | None = None
+) -> list[int | str]:
+    """The summary's checkpoints within the run, plus the last trial.
+
+    Under a step budget: the checkpoints that the longest of ``runs`` reaches, plus ``"last"``
+    (each run's own last trial).
+    """
+    if experiment.timesteps is not None:
+        longest = max((len(d["success"]) for ds in (runs or {}).values() for d in ds), default=0)
+        return [c for c in experiment.summary.checkpoints if c <= longest] + ["last"]
     points = [c for c in experiment.summary.checkpoints if c <= experiment.trials]
     if experiment.trials not in points:
         points.append(experiment.trials)
@@ -256,6 +284,7 @@ def summarize(
             system=system,
             n_runs=n_runs,
             known_runs: int | None = None,
+            reached_runs: int | None = None,
         ):
             iqm = interval_estimate(values, "iqm", resamples, seed) if values else None
             rows.append(
@@ -268,14 +297,19 @@ def summarize(
                     describe(values, resamples, seed),
                     iqm,
                     known_runs,
+                    reached_runs,
                 )
             )
 
         # Success unknown (an env without a notion of it): the run adds nothing to the rates,
         # and a first trial is taken only over runs whose every trial's success is known.
-        for t in checkpoints_of(experiment):
-            rates = [windowed_rate_at(d["success"], t, w) for d in data]
-            row("success_rate", str(t), _finite(rates))
+        ragged = experiment.timesteps is not None
+        for t in checkpoints_of(experiment, runs):
+            # "last": each run's own last trial (a step budget's runs differ in length).
+            ends = [len(d["success"]) if t == "last" else t for d in data]
+            rates = [windowed_rate_at(d["success"], e, w) for d, e in zip(data, ends, strict=True)]
+            reached = sum(1 for d, e in zip(data, ends, strict=True) if e <= len(d["success"]))
+            row("success_rate", str(t), _finite(rates), reached_runs=reached if ragged else None)
         known = [d for d in data if success_known(d["success"])]
         for threshold in experiment.summary.thresholds:
             firsts = [first_trial_reaching(d["success"], threshold, w) for d in known]
@@ -287,16 +321,26 @@ def summarize(
             )
         # NaN marks a column without meaning for the system (a network's code population):
         # such runs contribute nothing, so the cell reads NA rather than a made-up number.
-        row(
-            "final_code_population",
-            str(experiment.trials),
-            _finite([d["code_population"][-1] for d in data]),
-        )
+        last = experiment.last_at
+        row("final_code_population", last, _finite([d["code_population"][-1] for d in data]))
         row(
             "final_exploitation_rate",
-            str(experiment.trials),
-            _finite([windowed_rate_at(d["exploitation_rate"], experiment.trials, w) for d in data]),
+            last,
+            # Under a step budget each run at its own last trial.
+            _finite(
+                [
+                    windowed_rate_at(
+                        d["exploitation_rate"],
+                        len(d["exploitation_rate"]) if ragged else experiment.trials,
+                        w,
+                    )
+                    for d in data
+                ]
+            ),
         )
+        if ragged:  # what the step budget made of each run
+            row("trials", last, [float(len(d["success"])) for d in data])
+            row("steps", last, [float(d["steps"].sum()) for d in data])
         if experiment.evaluation is not None:
             _evaluation_rows(experiment, data, row)
     return rows
@@ -335,7 +379,7 @@ def _evaluation_rows(experiment: Experiment, data, row) -> None:
     evaluations), final success rate, and the steps to the env's reward threshold."""
     from flfalcon.experiments.greedy import area_under_curve
 
-    at = str(experiment.trials)
+    at = experiment.last_at
     row("eval_return", at, [float(d["eval_return"][-1]) for d in data])
     row("eval_auc", at, [area_under_curve(d["eval_return"]) for d in data])
     row("eval_success_rate", at, _finite([float(d["eval_success_rate"][-1]) for d in data]))
@@ -398,7 +442,8 @@ def _table_text(text: str) -> str:
 def summary_markdown(experiment: Experiment, rows: list[SummaryRow]) -> str:
     e = experiment
     by = {(r.system, r.metric, r.at): r for r in rows}
-    points = checkpoints_of(e)
+    # The checkpoints summarize() computed, in its order (the first system has them all).
+    points = list(dict.fromkeys(r.at for r in rows if r.metric == "success_rate"))
     lines = [f"# {e.name}: summary", ""]
     if e.description:
         lines += [e.description, ""]
@@ -406,25 +451,37 @@ def summary_markdown(experiment: Experiment, rows: list[SummaryRow]) -> str:
     lines += [
         f"Environment `{e.env_id}`"
         + (f" ({kwargs})" if kwargs else "")
-        + f"; {e.runs} runs × {e.trials} trials; window {e.window}; seed {e.seed}.",
+        + f"; {e.runs} runs × {e.budget_text}"
+        + (
+            " (each run ends with the trial in which its steps reach the budget)"
+            if e.timesteps is not None
+            else ""
+        )
+        + f"; window {e.window}; seed {e.seed}.",
         "",
         "Cells: mean ± standard deviation over runs [95 % bootstrap interval of the mean]; "
         "IQM, the interquartile mean over runs [95 % stratified bootstrap interval]. "
         f"Rates are over the trailing {e.window}-trial window (mean over the trials so far "
-        f"before trial {e.window}).",
+        f"before trial {e.window})."
+        + (
+            " A checkpoint's rate is over the runs that reach that trial, (k/n) when not all "
+            "do; the last trial is each run's own."
+            if e.timesteps is not None
+            else ""
+        ),
         "",
         "## Windowed success rate (%)",
         "",
-        "| System | Runs | " + " | ".join(f"trial {t}" for t in points) + " |",
+        "| System | Runs | "
+        + " | ".join("last trial" if t == "last" else f"trial {t}" for t in points)
+        + " |",
         "|---|---:|" + "---:|" * len(points),
     ]
     for s in e.systems:
         runs = by[(s.label, "success_rate", str(points[0]))].runs
         # A rate of no run (runs > 0): success is unknown for the env, "–".
         unknown = "–" if runs else "NA"
-        cells = [
-            _row_cell(by[(s.label, "success_rate", str(t))], 100, unknown=unknown) for t in points
-        ]
+        cells = [_rate_cell(by[(s.label, "success_rate", str(t))], unknown) for t in points]
         lines.append(f"| {_table_text(s.name)} | {runs} | " + " | ".join(cells) + " |")
     thresholds = e.summary.thresholds
     lines += [
@@ -459,22 +516,50 @@ def summary_markdown(experiment: Experiment, rows: list[SummaryRow]) -> str:
             else:
                 cell = _row_cell(r, digits=0)
                 cells.append(cell if r.stat.n == r.runs else f"{cell} ({r.stat.n}/{r.runs})")
-        pop = by[(s.label, "final_code_population", str(e.trials))]
-        expl = by[(s.label, "final_exploitation_rate", str(e.trials))]
+        pop = by[(s.label, "final_code_population", e.last_at)]
+        expl = by[(s.label, "final_exploitation_rate", e.last_at)]
         cells += [_row_cell(pop, digits=0), _row_cell(expl, 100)]
         lines.append(f"| {_table_text(s.name)} | " + " | ".join(cells) + " |")
+    if e.timesteps is not None:
+        lines += [
+            "",
+            f"## Trials and steps per run (budget {e.timesteps} steps)",
+            "",
+            "| System | trials | steps |",
+            "|---|---:|---:|",
+        ]
+        for s in e.systems:
+            cells = [_row_cell(by[(s.label, m, "last")], digits=0) for m in ("trials", "steps")]
+            lines.append(f"| {_table_text(s.name)} | " + " | ".join(cells) + " |")
     if e.evaluation is not None:
         lines += _evaluation_markdown(e, by)
     return "\n".join(lines) + "\n"
 
 
+def _rate_cell(r: SummaryRow, unknown: str) -> str:
+    """A success-rate cell; under a step budget, (k/n) when only k of the n runs reach it."""
+    if r.reached_runs is None:
+        return _row_cell(r, 100, unknown=unknown)
+    if r.reached_runs == 0 and r.runs:
+        return "not reached"
+    cell = _row_cell(r, 100, unknown=unknown)
+    return cell if r.stat.n in (0, r.runs) else f"{cell} ({r.stat.n}/{r.runs})"
+
+
 def _evaluation_markdown(e: Experiment, by: dict) -> list[str]:
     threshold = next((at for (_, metric, at) in by if metric == "eval_steps_to_threshold"), None)
+    ev = e.evaluation
+    when = (
+        f"Every {ev.every} trials"
+        if ev.every is not None
+        else f"After the trial in which the training steps first reach each multiple of "
+        f"{ev.every_steps}"
+    )
     lines = [
         "",
         "## Greedy evaluation",
         "",
-        f"Every {e.evaluation.every} trials and after the last, {e.evaluation.episodes} "
+        f"{when} and after the last, {e.evaluation.episodes} "
         "episodes with exploration off, on evaluation seeds of each run's own. Area: the mean "
         "return over all evaluations (the area under the evaluation curve per evaluation)."
         + (
@@ -488,7 +573,7 @@ def _evaluation_markdown(e: Experiment, by: dict) -> list[str]:
         + (" steps to threshold |" if threshold is not None else ""),
         "|---|---:|---:|---:|" + ("---:|" if threshold is not None else ""),
     ]
-    at = str(e.trials)
+    at = e.last_at
     for s in e.systems:
         cells = [
             _row_cell(by[(s.label, "eval_return", at)], digits=2),

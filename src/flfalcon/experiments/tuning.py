@@ -823,6 +823,16 @@ def _prepare(experiment, system, space, out, sweep_seeds, sampler, pruner, seed,
     from flfalcon.envs import register_environments
 
     register_environments()
+    if experiment.timesteps is not None:
+        raise ConfigError(
+            f"protocol.timesteps: a study trains by trials, got a budget of {experiment.timesteps} "
+            "steps; give the file protocol.trials, or pass --run-trials"
+        )
+    if experiment.evaluation is not None and experiment.evaluation.every is None:
+        raise ConfigError(
+            "evaluation.every_steps: a study evaluates every evaluation.every trials, got "
+            f"every_steps = {experiment.evaluation.every_steps}; give evaluation.every instead"
+        )
     if system not in experiment.labels:
         raise ConfigError(
             f"unknown system {system!r}; this experiment has {', '.join(experiment.labels)}"
