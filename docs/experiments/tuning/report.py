@@ -1,18 +1,22 @@
 """The tuned-against-default comparison's table and performance-profile figure.
 
 Reads the result directories of ``docs/experiments/tuning/tuned-*.toml`` (each run with
-``flfalcon run FILE --out docs/results/tuning/<name>``) and writes
+``flfalcon run FILE --out docs/results/tuning/<name>``) and of the equal-step comparisons
+``docs/experiments/comparison/*.toml`` (``--out docs/results/comparison/<name>``), and writes
 
 - ``docs/results/tuning/comparison.md``: per environment and system, the final greedy return
   (the last evaluation's mean over 10 episodes) as IQM [95 % stratified bootstrap interval],
   the environment steps of training before the first evaluation reaching Gymnasium's
   ``reward_threshold`` (runs that reach it / runs), the final code population and the CPU
-  seconds per run;
-- ``docs/figures/tuning_profile.png``: the performance profile over every environment, on
-  scores normalised per environment so that the random policy's mean final greedy return is 0
-  and the best system's mean is 1.
+  seconds per run, with the exploitation rate of the last window (the share of steps acted
+  from a node rather than explored: where it is high and the return low, the states a node
+  covers are too coarse, not too few);
+- ``docs/figures/tuning_profile.png``: the performance profile over the trial-budget
+  directories' environments, on scores normalised per environment so that the random policy's
+  mean final greedy return is 0 and the best system's mean is 1 (a step-budget comparison has
+  its own profile in its ``figures/``).
 
-Usage: python docs/experiments/tuning/report.py docs/results/tuning/tuned-*
+Usage: python docs/experiments/tuning/report.py docs/results/tuning/tuned-* docs/results/comparison/*
 """
 
 from __future__ import annotations
@@ -107,13 +111,13 @@ def main(folders: list[str]) -> None:
         lines += [
             f"## {experiment.env_id}{kwargs}",
             "",
-            f"{experiment.runs} runs x {experiment.trials} trials, seed {experiment.seed}; "
+            f"{experiment.runs} runs x {experiment.budget_text}, seed {experiment.seed}; "
             + (f"reward_threshold {threshold:g}." if threshold is not None else "no threshold."),
             "",
             "| system | final greedy return, IQM | steps to threshold | "
             + (f"steps to {floor:g} | " if floor is not None else "")
-            + "code population | steps in all | CPU s per run |",
-            "|---|---:|---:|---:|---:|---:|" + ("---:|" if floor is not None else ""),
+            + "code population | exploitation (%) | steps in all | CPU s per run |",
+            "|---|---:|---:|---:|---:|---:|---:|" + ("---:|" if floor is not None else ""),
         ]
         finals = {}
         for s in experiment.systems:
@@ -134,14 +138,17 @@ def main(folders: list[str]) -> None:
                 if isinstance(r.get("cpu_seconds"), float | int)
             ]  # fmt: skip
             total = np.mean([d["steps"].sum() for d in data])
+            exploit = [d["exploitation_rate"][-experiment.window :].mean() for d in data]
+            exploit = [x for x in exploit if math.isfinite(x)]
             lines.append(
                 f"| {s.name} | {_fmt(e, 2)} | {reach} | "
                 + (f"{np.mean(population):,.0f}" if population else "–")
+                + (f" | {100 * np.mean(exploit):.1f}" if exploit else " | –")
                 + f" | {total:,.0f} | {np.mean(cpu):.1f} |"
             )
         lines.append("")
         random = finals.get("monte-carlo")
-        if random is not None:
+        if random is not None and experiment.timesteps is None:
             low = float(np.mean(random))
             high = max(float(np.mean(v)) for v in finals.values())
             if high > low:
