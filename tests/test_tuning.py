@@ -328,6 +328,7 @@ def test_a_study_whose_trials_all_tie_says_so_and_reports_no_importances(tmp_pat
         self.returns.append(-200.0)
 
     monkeypatch.setattr(tuning._SeedRun, "advance_to", constant)
+    (tmp_path / "importances.csv").write_text("parameter,importance\nstale,1.0\n")
     report = _tune(tmp_path, n_trials=3)
     assert report.tied and report.best_value == -200.0
     assert report.importances is None and not (tmp_path / "importances.csv").exists()

@@ -1066,6 +1066,8 @@ def write_outputs(setup: _Setup, study) -> TuneReport:
     importances, why = _importances(study)
     if importances is not None:
         atomic_write(out / "importances.csv", importances, inside=out)
+    else:  # an earlier write's importances no longer hold (unlink removes a link, not its target)
+        (out / "importances.csv").unlink(missing_ok=True)
     states = [t.state for t in study.get_trials(deepcopy=False)]
     counts = {s: states.count(s) for s in (TrialState.COMPLETE, TrialState.PRUNED, TrialState.FAIL)}
     best = _best(study)
