@@ -201,3 +201,15 @@ def test_the_compiled_step_trains_every_new_parameter_identically(
     assert len(compiled["records"]) == trials
     for key in reference:
         assert compiled[key] == reference[key], f"{overrides}: {key} differs"
+
+
+def test_saving_per_state_action_running_values_warns_that_they_are_not_kept(tmp_path):
+    a = agent("numpy", q_estimate="qpolar", initial_q=0.9, qpolar_scope="state_action")
+    a.observe(0, 0, 1.0, 1, False, False, {"polarity": 1})
+    with pytest.warns(RuntimeWarning, match="not its 1 per-\\(state, action\\) running values"):
+        a.save(tmp_path / "sa.npz")
+    plain = agent("numpy", q_estimate="qpolar", initial_q=0.9)
+    plain.observe(0, 0, 1.0, 1, False, False, {"polarity": 1})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the agent's one pair is saved: no warning
+        plain.save(tmp_path / "agent.npz")

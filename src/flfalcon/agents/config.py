@@ -200,8 +200,8 @@ class FalconConfig(ParameterSet):
     #: eq. (4) / (5) exactly, 0 leaves Q_new as it is. Default 1.0. [choice, beyond the paper]
     polarization_strength: float = 1.0
     #: Whose Q_g and Q_b: ``"agent"`` (one pair, the paper's reading) or ``"state_action"`` (a
-    #: pair for each observation and action, kept by the agent; not saved in a model file).
-    #: Default ``"agent"``. [choice, beyond the paper]
+    #: pair for each observation and action, kept by the agent; not saved in a model file:
+    #: saving warns). Default ``"agent"``. [choice, beyond the paper]
     qpolar_scope: str = "agent"
     #: τ of ``rules.commit_tolerant_vigilance``, in [0, 1]: LEARN's ρ³ is at most 1 − τ, so a
     #: node within τ of Q_new always resonates; 0 is the paper's LEARN. Default 0.0.

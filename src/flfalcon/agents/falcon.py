@@ -887,7 +887,20 @@ class FalconAgent(Agent):
         super().end_trial()
 
     def _model_entries(self) -> tuple[str, dict, dict[str, np.ndarray]]:
-        """What the model file holds beyond every agent's entries: the network's nodes."""
+        """What the model file holds beyond every agent's entries: the network's nodes.
+
+        The running values of ``qpolar_scope = "state_action"`` are not in it: saving an agent
+        that holds some warns, since a loaded agent starts them afresh.
+        """
+        if self._qpolar_table:
+            warnings.warn(
+                f"the model file keeps the agent's nodes but not its {len(self._qpolar_table)} "
+                "per-(state, action) running values of qpolar_scope='state_action': a loaded "
+                "agent starts them afresh from initial_good_q and initial_bad_q, so its training "
+                "goes on differently from this agent's",
+                RuntimeWarning,
+                stacklevel=3,
+            )
         entries = {
             "config": self.config.to_dict(),
             "one_hot_groups": [list(g) for g in self.one_hot_groups],
