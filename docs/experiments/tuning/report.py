@@ -36,14 +36,23 @@ from flfalcon.experiments.summary import eval_threshold, load_runs, steps_to_eva
 RESAMPLES = 10_000
 #: A second threshold to count steps to: the CartPole floor of a mean greedy return of 195.
 FLOORS = {"CartPole-v1": 195.0}
+#: The greedy success rate the steps are counted to where the env has no reward_threshold.
+SUCCESS = 0.9
 
 
 def _fmt(e, digits=1) -> str:
     return f"{e.value:.{digits}f} [{e.low:.{digits}f}, {e.high:.{digits}f}]"
 
 
-def _reach(data, threshold: float) -> str:
-    steps = [steps_to_eval_threshold(d, threshold) for d in data]
+def _steps_to_success(d, rate: float) -> int | None:
+    """Steps before the first evaluation whose greedy success rate reaches ``rate``."""
+    hits = np.flatnonzero(d["eval_success_rate"] >= rate)
+    return int(d["eval_steps"][hits[0]]) if hits.size else None
+
+
+def _reach(data, threshold: float, success: bool = False) -> str:
+    count = _steps_to_success if success else steps_to_eval_threshold
+    steps = [count(d, threshold) for d in data]
     hit = [v for v in steps if v is not None]
     return f"{np.mean(hit):,.0f} ({len(hit)}/{len(data)})" if hit else f"never (0/{len(data)})"
 
@@ -107,17 +116,34 @@ def main(folders: list[str]) -> None:
         log = read_run_log(out)
         threshold = eval_threshold(experiment)
         floor = FLOORS.get(experiment.env_id)
+        # The paper's domains have no reward_threshold; their measure is the success rate, so
+        # the steps are counted to a greedy success rate of 90 %, as docs/deep-rl.md counts
+        # the training success rate.
+        by_success = threshold is None and all(
+            np.isfinite(d["eval_success_rate"]).all() for s in experiment.systems
+            for d in runs[s.label]
+        )  # fmt: skip
         kwargs = f" {experiment.env_kwargs}" if experiment.env_kwargs else ""
         lines += [
             f"## {experiment.env_id}{kwargs}",
             "",
             f"{experiment.runs} runs x {experiment.budget_text}, seed {experiment.seed}; "
-            + (f"reward_threshold {threshold:g}." if threshold is not None else "no threshold."),
+            + (
+                f"reward_threshold {threshold:g}."
+                if threshold is not None
+                else f"no reward_threshold: steps to a greedy success rate of {SUCCESS:.0%}."
+                if by_success
+                else "no threshold."
+            ),
             "",
-            "| system | final greedy return, IQM | steps to threshold | "
+            "| system | final greedy return, IQM | "
+            + ("final greedy success (%), IQM | steps to 90 % success | " if by_success else "")
+            + ("steps to threshold | " if not by_success else "")
             + (f"steps to {floor:g} | " if floor is not None else "")
             + "code population | exploitation (%) | steps in all | CPU s per run |",
-            "|---|---:|---:|---:|---:|---:|---:|" + ("---:|" if floor is not None else ""),
+            "|---|---:|---:|---:|---:|---:|---:|"
+            + ("---:|" if floor is not None else "")
+            + ("---:|" if by_success else ""),
         ]
         finals = {}
         for s in experiment.systems:
@@ -129,6 +155,10 @@ def main(folders: list[str]) -> None:
             names[s.label] = s.name
             e = interval_estimate(final, "iqm", RESAMPLES, experiment.seed)
             reach = "–" if threshold is None else _reach(data, threshold)
+            if by_success:
+                rates = np.array([100 * d["eval_success_rate"][-1] for d in data])
+                rate = interval_estimate(rates, "iqm", RESAMPLES, experiment.seed)
+                reach = f"{_fmt(rate, 1)} | {_reach(data, SUCCESS, success=True)}"
             if floor is not None:
                 reach += f" | {_reach(data, floor)}"
             population = [d["code_population"][-1] for d in data]
