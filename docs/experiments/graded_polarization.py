@@ -13,10 +13,12 @@ more of the parameters of :class:`~flfalcon.agents.FalconConfig` that grade its 
 environment seeds for run k. ``table`` prints, for each system of an output directory, the mean
 over runs of the return of the last ``window`` trials (the suite's "final return"; ``--first N``:
 the success rate of the first N trials instead, the minefield's "success at trial N") with a 95 %
-bootstrap interval, and the final node count. ``suite`` prints one table over the classic suite's
-environments: a row per system found in the output folders (each holding ``<environment>/``
-directories), with each final return marked ``+`` where its interval lies above random play's
-(``monte-carlo``) and ``=`` where it overlaps TD-FALCON's or lies above it.
+bootstrap interval, and the final node count. ``suite`` prints one table over the classic
+suite's environments: a row per system found in the output folders (each holding
+``<environment>/`` directories) and, with ``--baselines docs/figures/classic/classic_summary.csv``,
+the suite's own FL-FALCON-PolarizedQ, TD-FALCON and random play on the same runs. Each final
+return is marked ``+`` where its interval lies above random play's (``monte-carlo``) and ``=``
+where it overlaps TD-FALCON's or lies above it.
 """
 
 from __future__ import annotations
@@ -141,10 +143,23 @@ SUITE = (
 )  # fmt: skip
 
 
-def suite(outs: list[Path]) -> None:
-    """One markdown table: systems by rows, the suite's environments by columns."""
+#: The suite's systems a ``--baselines`` summary CSV adds to the table.
+BASELINE_ROWS = ("fl-falcon-polarizedq", "td-falcon", "monte-carlo")
+
+
+def suite(outs: list[Path], baselines: Path | None = None) -> None:
+    """One markdown table: systems by rows, the suite's environments by columns; with
+    ``baselines`` (the suite's ``classic_summary.csv``), its final returns of
+    :data:`BASELINE_ROWS`, computed from the same runs."""
     cells: dict[str, dict[str, tuple[float, float, float]]] = {}
     runs: dict[str, set[int]] = {}
+    if baselines is not None:
+        with baselines.open(encoding="utf-8") as f:
+            for r in csv.DictReader(f):
+                if r["metric"] == "final_return" and r["system"] in BASELINE_ROWS:
+                    cell = (float(r["mean"]), float(r["ci_low"]), float(r["ci_high"]))
+                    cells.setdefault(r["system"], {})[r["environment"]] = cell
+                    runs.setdefault(r["system"], set()).add(int(r["runs"]))
     for env in SUITE:
         for out in outs:
             if not (out / env / "manifest.json").is_file():
@@ -155,7 +170,7 @@ def suite(outs: list[Path]) -> None:
     baseline, reference = cells.get("monte-carlo", {}), cells.get("td-falcon", {})
     print(f"| system | {' | '.join(SUITE)} | above random | as TD-FALCON |")
     print("|---|" + "---:|" * (len(SUITE) + 2))
-    for label in sorted(cells, key=lambda x: (x in ("td-falcon", "monte-carlo"), x)):
+    for label in sorted(cells, key=lambda x: (x in BASELINE_ROWS, x)):
         row, above, level = [], 0, 0
         for env in SUITE:
             if env not in cells[label]:
@@ -210,6 +225,7 @@ def main() -> None:
     t.add_argument("--first", type=int)
     u = sub.add_parser("suite")
     u.add_argument("outs", type=Path, nargs="+")
+    u.add_argument("--baselines", type=Path, help="the suite's classic_summary.csv")
     args = parser.parse_args()
     if args.command == "write":
         labels = [c for c in args.candidates.split(",") if c]
@@ -218,7 +234,7 @@ def main() -> None:
             parser.error(f"unknown candidates {unknown}; expected any of {', '.join(CANDIDATES)}")
         write(args.folder, labels, args.runs, args.trials)
     elif args.command == "suite":
-        suite(args.outs)
+        suite(args.outs, args.baselines)
     else:
         table(args.out, args.first)
 

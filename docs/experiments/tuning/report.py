@@ -16,7 +16,8 @@ Reads the result directories of ``docs/experiments/tuning/tuned-*.toml`` (each r
   mean final greedy return is 0 and the best system's mean is 1 (a step-budget comparison has
   its own profile in its ``figures/``).
 
-Usage: python docs/experiments/tuning/report.py docs/results/tuning/tuned-* docs/results/comparison/*
+Usage:
+    python docs/experiments/tuning/report.py docs/results/tuning/tuned-* docs/results/comparison/*
 """
 
 from __future__ import annotations
