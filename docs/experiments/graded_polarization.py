@@ -58,6 +58,16 @@ CANDIDATES: dict[str, dict] = {
         "polarization_strength": 0.1,
         "reward_commit_tolerance": 1.0,
     },
+    "sa-kappa-001-tol-1": {
+        "qpolar_scope": "state_action",
+        "polarization_strength": 0.01,
+        "reward_commit_tolerance": 1.0,
+    },
+    "adv-kappa-001-tol-1": {
+        "polarity_rule": "advantage",
+        "polarization_strength": 0.01,
+        "reward_commit_tolerance": 1.0,
+    },
 }
 #: The baselines each file keeps beside the candidates.
 BASELINES = ("td-falcon", "monte-carlo")
