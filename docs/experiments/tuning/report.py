@@ -17,13 +17,14 @@ Reads the result directories of ``docs/experiments/tuning/tuned-*.toml`` (each r
   its own profile in its ``figures/``).
 
 Usage:
-    python docs/experiments/tuning/report.py docs/results/tuning/tuned-* docs/results/comparison/*
+    python docs/experiments/tuning/report.py docs/results/tuning/tuned-*
+    python docs/experiments/tuning/report.py docs/results/comparison/* --no-studies \
+        --out docs/results/comparison/report.md --title "At equal environment steps"
 """
 
 from __future__ import annotations
 
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -97,9 +98,9 @@ def studies_table(root: Path = Path("docs/results/tuning")) -> list[str]:
     return lines + [""]
 
 
-def main(folders: list[str]) -> None:
+def main(folders: list[str], out_file: Path, title: str, studies: bool) -> None:
     lines = [
-        "# Tuned against default: final greedy return, steps to threshold, CPU",
+        f"# {title}",
         "",
         "Final greedy return: the mean return of 10 greedy episodes after the last training "
         "trial, as the IQM over runs [95 % stratified bootstrap interval]. Steps: environment "
@@ -185,8 +186,9 @@ def main(folders: list[str]) -> None:
             if high > low:
                 for label, v in finals.items():
                     normalised.setdefault(label, []).append((v - low) / (high - low))
-    lines += studies_table()
-    atomic_write(Path("docs/results/tuning/comparison.md"), "\n".join(lines) + "\n")
+    if studies:
+        lines += studies_table()
+    atomic_write(out_file, "\n".join(lines) + "\n")
     if normalised:
         # Every system over the environments it ran on: one pooled set of normalised runs.
         scores = {names[k]: np.concatenate(v) for k, v in normalised.items()}
@@ -201,4 +203,14 @@ def main(folders: list[str]) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("folders", nargs="+")
+    parser.add_argument("--out", type=Path, default=Path("docs/results/tuning/comparison.md"))
+    parser.add_argument(
+        "--title", default="Tuned against default: final greedy return, steps to threshold, CPU"
+    )
+    parser.add_argument("--no-studies", action="store_true", help="leave out the studies' table")
+    args = parser.parse_args()
+    main(args.folders, args.out, args.title, not args.no_studies)
