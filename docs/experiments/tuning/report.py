@@ -38,8 +38,11 @@ from flfalcon.experiments.summary import eval_threshold, load_runs, steps_to_eva
 RESAMPLES = 10_000
 #: A second threshold to count steps to: the CartPole floor of a mean greedy return of 195.
 FLOORS = {"CartPole-v1": 195.0}
-#: The greedy success rate the steps are counted to where the env has no reward_threshold.
+#: The greedy success rate the steps are counted to on the paper's domains, which have no
+#: reward_threshold (elsewhere 90 % may be out of any policy's reach: Blackjack's best is
+#: below 50 %).
 SUCCESS = 0.9
+PAPER_DOMAINS = ("flfalcon/Minefield-v0", "flfalcon/PursuitEvasion-v0", "flfalcon/PursuitEvasion-v1")
 
 
 def _fmt(e, digits=1) -> str:
@@ -121,7 +124,7 @@ def main(folders: list[str], out_file: Path, title: str, studies: bool) -> None:
         # The paper's domains have no reward_threshold; their measure is the success rate, so
         # the steps are counted to a greedy success rate of 90 %, as docs/deep-rl.md counts
         # the training success rate.
-        by_success = threshold is None and all(
+        by_success = experiment.env_id in PAPER_DOMAINS and all(
             np.isfinite(d["eval_success_rate"]).all() for s in experiment.systems
             for d in runs[s.label]
         )  # fmt: skip
