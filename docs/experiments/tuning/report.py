@@ -42,7 +42,11 @@ FLOORS = {"CartPole-v1": 195.0}
 #: reward_threshold (elsewhere 90 % may be out of any policy's reach: Blackjack's best is
 #: below 50 %).
 SUCCESS = 0.9
-PAPER_DOMAINS = ("flfalcon/Minefield-v0", "flfalcon/PursuitEvasion-v0", "flfalcon/PursuitEvasion-v1")
+PAPER_DOMAINS = (
+    "flfalcon/Minefield-v0",
+    "flfalcon/PursuitEvasion-v0",
+    "flfalcon/PursuitEvasion-v1",
+)
 
 
 def _fmt(e, digits=1) -> str:
