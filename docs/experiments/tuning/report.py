@@ -66,6 +66,14 @@ def _reach(data, threshold: float, success: bool = False) -> str:
     return f"{np.mean(hit):,.0f} ({len(hit)}/{len(data)})" if hit else f"never (0/{len(data)})"
 
 
+def _numbers(text: str, digits: int = 3) -> str:
+    """Space-separated numbers of trials.csv, each to ``digits`` significant digits (0: an
+    integer)."""
+    return " ".join(
+        f"{float(v):.0f}" if digits == 0 else f"{float(v):.{digits}g}" for v in text.split()
+    )
+
+
 def studies_table(root: Path = Path("docs/results/tuning")) -> list[str]:
     """One row per committed study: its budget, best objective and most important parameters."""
     import csv
@@ -99,8 +107,8 @@ def studies_table(root: Path = Path("docs/results/tuning")) -> list[str]:
         lines.append(
             f"| {folder.name} | {states.count('COMPLETE')} / {states.count('PRUNED')} / "
             f"{states.count('FAIL')} | {best['last_checkpoint']} trials | "
-            f"{float(best['value']):.3g} | {best['seed_final_returns']} | "
-            f"{best['final_code_population']} | {', '.join(importances) or '–'} |"
+            f"{float(best['value']):.3g} | {_numbers(best['seed_final_returns'])} | "
+            f"{_numbers(best['final_code_population'], 0)} | {', '.join(importances) or '–'} |"
         )
     return lines + [""]
 
