@@ -17,8 +17,8 @@ def default_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
-#: The tiny experiment of issue 18's reproductions: Minefield 8 x 8, 3 mines, 20 steps; two
-#: cheap systems, 2 runs x 20 trials.
+#: The runner tests' tiny experiment: Minefield 8 x 8, 3 mines, 20 steps; two cheap systems,
+#: 2 runs x 20 trials.
 BASE_TOML = """\
 name = "base"
 [environment]

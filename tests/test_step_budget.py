@@ -28,20 +28,12 @@ BUDGET = 300
 EVERY_STEPS = 100
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
-STEP_TOML = f"""\
-name = "steps"
-[environment]
-id = "flfalcon/Minefield-v0"
-kwargs = {{ size = 8, n_mines = 3, max_steps = 20 }}
-[protocol]
-runs = 2
-timesteps = {BUDGET}
-window = 10
-seed = 1
-[systems.q]
-preset = "q-learning"
-[systems.mc]
-preset = "monte-carlo"
+# The runner tests' tiny experiment with its trial budget replaced by a step budget, and a
+# greedy evaluation, checkpoints and figures added.
+STEP_TOML = BASE_TOML.replace('name = "base"', 'name = "steps"').replace(
+    "trials = 20", f"timesteps = {BUDGET}"
+) + (
+    f"""\
 [evaluation]
 every_steps = {EVERY_STEPS}
 episodes = 3
@@ -54,6 +46,8 @@ metric = "success"
 name = "eval"
 metric = "eval_return"
 """
+)
+assert f"timesteps = {BUDGET}" in STEP_TOML and "trials =" not in STEP_TOML
 
 
 def step_data() -> dict:
