@@ -36,6 +36,21 @@ preset = "monte-carlo"
 """
 
 
+def run_cli(capsys, *argv: str) -> tuple[int, list[str]]:
+    """``flfalcon ARGV`` in this process: exit status and the stderr lines (no traceback)."""
+    from flfalcon.cli import main
+
+    status = main([*argv])
+    err = capsys.readouterr().err
+    assert "Traceback" not in err, err
+    return status, err.strip().splitlines()
+
+
+def one_line(lines: list[str]) -> str:
+    assert len(lines) == 1, lines
+    return lines[0]
+
+
 def csv_bytes(out: Path) -> dict[str, bytes]:
     """Every run CSV under ``out/runs``, by relative path."""
     return {str(p.relative_to(out)): p.read_bytes() for p in sorted((out / "runs").rglob("*.csv"))}

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from experiment_helpers import BASE_TOML, csv_bytes
+from experiment_helpers import BASE_TOML, csv_bytes, one_line, run_cli
 from flfalcon.cli import main
 from flfalcon.experiments import load_experiment, run_experiment, storage
 from flfalcon.files import atomic_write
@@ -30,19 +30,6 @@ VICTIM_TEXT = b"my thesis\nlast line"
 
 def quiet(message: str) -> None:
     pass
-
-
-def run_cli(capsys, *argv: str) -> tuple[int, list[str]]:
-    """``flfalcon ARGV`` in this process: exit status and the stderr lines (no traceback)."""
-    status = main([*argv])
-    err = capsys.readouterr().err
-    assert "Traceback" not in err, err
-    return status, err.strip().splitlines()
-
-
-def one_line(lines: list[str]) -> str:
-    assert len(lines) == 1, lines
-    return lines[0]
 
 
 @pytest.fixture(scope="module")

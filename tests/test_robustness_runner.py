@@ -26,8 +26,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from experiment_helpers import BASE_TOML, csv_bytes, default_sigint
-from flfalcon.cli import main
+from experiment_helpers import BASE_TOML, csv_bytes, default_sigint, one_line, run_cli
 from flfalcon.experiments import (
     ExperimentInterrupted,
     load_experiment,
@@ -47,19 +46,6 @@ def base_toml(folder: Path, text: str = BASE_TOML, name: str = "base.toml") -> P
     path = folder / name
     path.write_text(text)
     return path
-
-
-def run_cli(capsys, *argv: str) -> tuple[int, list[str]]:
-    """``flfalcon ARGV`` in this process: exit status and the stderr lines."""
-    status = main([*argv])
-    err = capsys.readouterr().err
-    assert "Traceback" not in err, err
-    return status, err.strip().splitlines()
-
-
-def one_line(lines: list[str]) -> str:
-    assert len(lines) == 1, lines
-    return lines[0]
 
 
 def results(out: Path) -> dict[str, bytes]:

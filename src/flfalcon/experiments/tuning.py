@@ -1040,9 +1040,8 @@ def _tied(study) -> bool:
     none of the settings apart (MountainCar where no run ever reaches the flag)."""
     from optuna.trial import TrialState
 
-    values = {t.value for t in study.get_trials(deepcopy=False) if t.state == TrialState.COMPLETE}
-    complete = sum(t.state == TrialState.COMPLETE for t in study.get_trials(deepcopy=False))
-    return complete >= 2 and len(values) == 1
+    values = [t.value for t in study.get_trials(deepcopy=False) if t.state == TrialState.COMPLETE]
+    return len(values) >= 2 and len(set(values)) == 1
 
 
 def _best(study):
